@@ -1,0 +1,49 @@
+"""The arrival schedule of a run: times, lanes, classes and routes of entering vehicles.
+
+Drawn once per (spec, seed) with NumPy's PCG64, in a fixed order that does not depend on
+the penetration rate or the routed share: lane, then u_cav, then u_route for every
+arrival. A vehicle is a CAV when u_cav < penetration and routed when u_route <
+routed_share, so two runs with the same seed see the same arrivals in the same lanes
+(common random numbers), and the CAVs at penetration p are a subset of those at p' > p.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from neolane.engine.layout import CAV, HUMAN, MAIN, RAMP
+from neolane.params import RunSpec
+
+
+@dataclass(frozen=True)
+class Arrivals:
+    """times [s] (ascending), lanes, classes (HUMAN / CAV) and routes (MAIN / RAMP); shape [A]."""
+
+    times: np.ndarray
+    lanes: np.ndarray
+    classes: np.ndarray
+    routes: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+
+def headway(spec: RunSpec) -> float:
+    """Time between two entering vehicles, 3600 / (inflow * n_lanes) [s]."""
+    return 3600.0 / (spec.demand.inflow * spec.road.n_lanes)
+
+
+def schedule(spec: RunSpec, seed: int) -> Arrivals:
+    """The arrivals at t = k * headway for 0 <= t < horizon."""
+    h = headway(spec)
+    n = int(np.ceil(spec.sim.horizon / h - 1e-9))
+    times = np.arange(n) * h
+    rng = np.random.default_rng(seed)
+    lanes = rng.integers(0, spec.road.n_lanes, size=n)
+    u_cav = rng.random(n)
+    u_route = rng.random(n)
+    classes = np.where(u_cav < spec.demand.penetration, CAV, HUMAN).astype(np.int64)
+    routes = np.where(u_route < spec.demand.routed_share, RAMP, MAIN).astype(np.int64)
+    return Arrivals(times, lanes.astype(np.int64), classes, routes)

@@ -1,0 +1,157 @@
+"""The fast engine: packs run specs into flat records and calls the compiled kernel.
+
+``simulate(specs, seeds)`` runs a whole batch in one compiled, parallel call and returns
+the raw metric matrix; ``simulate_recorded(spec, seed)`` runs one run and also returns its
+trajectories (FCD rows) and lane-change log.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from neolane.arrivals import Arrivals, schedule
+from neolane.engine.layout import (
+    CAV, CLASS_DTYPE, FCD_COLUMNS, HUMAN, INCIDENT, INCIDENT_NONE, INCIDENT_SLOW,
+    INCIDENT_STOPPED, LC_COLUMNS, N_CLASSES, N_METRICS, RUN_DTYPE,
+)
+from neolane.params import RunSpec, Weights
+
+_INCIDENT_CODES = {"none": INCIDENT_NONE, "stopped": INCIDENT_STOPPED, "slow": INCIDENT_SLOW}
+
+
+def n_steps(spec: RunSpec) -> int:
+    """Number of steps of the horizon."""
+    return int(round(spec.sim.horizon / spec.sim.dt))
+
+
+def pack_run(spec: RunSpec) -> np.ndarray:
+    """The RUN_DTYPE record of a spec (a 0-d structured array)."""
+    r = np.zeros((), RUN_DTYPE)
+    road, idm, lc, inc, det = spec.road, spec.idm, spec.lc, spec.incident, spec.detection
+    r["length"] = road.length
+    r["n_lanes"] = road.n_lanes
+    r["has_ramp"] = road.ramp_pos is not None
+    r["ramp_pos"] = road.ramp_pos if road.ramp_pos is not None else np.inf
+    r["fail_offset"] = road.fail_offset
+    r["veh_len"] = idm.length
+    for name in ("v0", "T", "a", "b", "delta", "s0"):
+        r[name] = getattr(idm, name)
+    r["noise"] = idm.accel_noise
+    r["threshold"] = lc.threshold
+    r["b_safe"] = lc.b_safe
+    r["cooldown"] = lc.cooldown
+    r["anneal"] = lc.anneal_distance
+    r["x_safe"] = lc.x_safe
+    r["inc_kind"] = _INCIDENT_CODES[inc.kind]
+    r["inc_lane"] = inc.lane
+    r["inc_pos"] = inc.pos
+    r["inc_speed"] = inc.speed
+    r["sigma_x"] = det.sigma_x
+    r["sigma_v"] = det.sigma_v
+    r["bc_period"] = det.period
+    r["bc_window"] = det.window
+    r["queue_speed"] = det.queue_speed
+    r["queue_gap"] = det.queue_gap
+    r["dt"] = spec.sim.dt
+    r["n_steps"] = n_steps(spec)
+    r["stop_on_exit"] = spec.sim.stop_when_incident_exits
+    return r
+
+
+def _pack_weights(rec: np.ndarray, w: Weights) -> None:
+    rec["ls"], rec["lp"], rec["ld"], rec["lm"] = w.lambda_s, w.lambda_p, w.lambda_d, w.lambda_m
+    rec["realign"] = w.realign
+    rec["broadcast"] = w.uses_broadcast
+
+
+def pack_classes(spec: RunSpec) -> np.ndarray:
+    """The CLASS_DTYPE records [3] (human, CAV, incident) of a spec."""
+    c = np.zeros(N_CLASSES, CLASS_DTYPE)
+    _pack_weights(c[HUMAN], spec.human)
+    _pack_weights(c[CAV], spec.cav)
+    c[INCIDENT] = 0
+    return c
+
+
+def simulate(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
+    """Simulate len(specs) independent runs in one parallel compiled call.
+
+    Returns the raw accumulator matrix [R, N_METRICS] (columns in engine.layout); use
+    :func:`neolane.metrics.summarise` for the derived metrics.
+    """
+    from neolane.engine.kernel import run_batch
+
+    if len(specs) != len(seeds):
+        raise ValueError("simulate: specs and seeds must have the same length")
+    n = len(specs)
+    arrivals = [schedule(s, seed) for s, seed in zip(specs, seeds)]
+    width = max([len(a) for a in arrivals] + [1])
+    arr_t = np.full((n, width), np.inf)
+    arr_lane = np.zeros((n, width), np.int64)
+    arr_cls = np.zeros((n, width), np.int64)
+    arr_route = np.zeros((n, width), np.int64)
+    n_arr = np.zeros(n, np.int64)
+    for r, a in enumerate(arrivals):
+        k = len(a)
+        arr_t[r, :k], arr_lane[r, :k], arr_cls[r, :k], arr_route[r, :k] = (
+            a.times, a.lanes, a.classes, a.routes)
+        n_arr[r] = k
+    rp = np.zeros(n, RUN_DTYPE)
+    cp = np.zeros((n, N_CLASSES), CLASS_DTYPE)
+    for r, s in enumerate(specs):
+        rp[r] = pack_run(s)
+        cp[r] = pack_classes(s)
+    out = np.zeros((n, N_METRICS))
+    run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr,
+              np.asarray(seeds, np.int64), out)
+    return out
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A recorded run. fcd: dict of columns FCD_COLUMNS (time [s], id, lane, pos [m],
+    speed [m/s], accel [m/s2], class, route); lane_changes: dict of LC_COLUMNS (time [s],
+    id, from, to, pos [m], reason code); metrics: raw accumulators [N_METRICS]."""
+
+    fcd: dict
+    lane_changes: dict
+    metrics: np.ndarray
+    arrivals: Arrivals
+
+
+def max_on_road(spec: RunSpec) -> int:
+    """Upper bound of vehicles on the road at once: no overlap within a lane."""
+    return spec.road.n_lanes * (int(spec.road.length / spec.idm.length) + 2) + 1
+
+
+def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4) -> Recording:
+    """Simulate one run and record every ``record_every`` steps (and at t = 0)."""
+    from neolane.engine.kernel import simulate_run
+
+    if record_every < 1:
+        raise ValueError("record_every: must be an integer >= 1")
+    arr = schedule(spec, seed)
+    steps = n_steps(spec)
+    on_road = max_on_road(spec)
+    rec = np.zeros((on_road * (steps // record_every + 2), len(FCD_COLUMNS)))
+    # a vehicle-step can start at most one change, and a vehicle at most one per cooldown
+    cooldown_steps = max(1, int(spec.lc.cooldown / spec.sim.dt))
+    lcl = np.zeros((on_road * (steps // cooldown_steps + 1) + len(arr) + 1, len(LC_COLUMNS)))
+    rec_n = np.zeros(1, np.int64)
+    lcl_n = np.zeros(1, np.int64)
+    out = np.zeros(N_METRICS)
+    simulate_run(pack_run(spec)[()], pack_classes(spec), arr.times, arr.lanes, arr.classes,
+                 arr.routes, np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n)
+    fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
+    lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))
+    return Recording(fcd, lc, out, arr)
+
+
+def _columns(table: np.ndarray, names: tuple, float_cols: tuple) -> dict:
+    return {name: (table[:, j] if name in float_cols else table[:, j].astype(np.int64))
+            for j, name in enumerate(names)}
+
+
+__all__ = ["simulate", "simulate_recorded", "Recording", "pack_run", "pack_classes", "CAV"]

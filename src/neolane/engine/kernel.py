@@ -1,0 +1,420 @@
+"""The compiled step loop: one call simulates a whole run, ``run_batch`` a batch of runs.
+
+Per run, vehicles live in flat arrays indexed by vehicle id (0 is the incident vehicle,
+arrival i has id i + 1). Each lane keeps ``order[lane, :cnt[lane]]``, its vehicle ids
+sorted by decreasing position; the order is kept incrementally (vehicles never pass each
+other within a lane; lane changes and insertions insert at the sorted place), so every
+neighbour query is a pointer walk or a binary search, never O(N^2).
+
+One step of length dt (the rules are in docs/model.md):
+1. broadcast update (every ``bc_period`` s, when a class uses it);
+2. lane-change decisions of all eligible vehicles on the state at t, then their application
+   front to back, each re-checked for safety against the lanes as already changed;
+3. IDM accelerations (leader in the new lane) plus noise, ballistic update, overlap guard;
+4. exits at the road end and the off-ramp, off-ramp failures;
+5. insertion at x = 0 of the vehicles whose arrival time has come;
+6. metric accumulation and, when asked, recording.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from neolane.engine.layout import (
+    CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, HUMAN, INCIDENT,
+    INCIDENT_EXIT, INCIDENT_NONE, INCIDENT_STOPPED, LANE_CHANGES, N_PER_CLASS, RAMP, REASON_DOWNSTREAM,
+    REASON_MANDATORY, REASON_SPEED, REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END,
+    VEH_STEPS, WAITING,
+)
+from neolane.incidents import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, add_noise, detect
+from neolane.models.idm import idm_accel
+from neolane.models.mobil import current_lane_terms, target_lane_terms
+from neolane.models.neo import (
+    anneal_factor, downstream_gain, intersection_point, mandatory_gain, mandatory_headway,
+    realigned_headway,
+)
+from neolane.rng import STREAM_ACCEL, normal
+
+INF = math.inf
+INSERT_SPEED_STEP = 0.5
+"""Resolution of the insertion-speed search [m/s]."""
+TARGET_LANE = 0
+"""The off-ramp is reached from lane 0."""
+
+
+@njit(cache=True)
+def first_not_ahead(order, cnt, lane, x, xi):
+    """Index in lane ``lane`` of the first vehicle at position <= xi (binary search)."""
+    lo = 0
+    hi = cnt[lane]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x[order[lane, mid]] > xi:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
+def neighbour(order, cnt, lane, k, x, v):
+    """(position, speed) of entry k of a lane; (+inf, 0) before the front, (-inf, 0) past
+    the back: the encoding of a missing neighbour."""
+    if k < 0:
+        return INF, 0.0
+    if k >= cnt[lane]:
+        return -INF, 0.0
+    j = order[lane, k]
+    return x[j], v[j]
+
+
+@njit(cache=True)
+def insert_speed(gap, v_lead, p):
+    """Largest speed in [0, v0] on a 0.5 m/s grid at which a vehicle entering ``gap`` [m]
+    behind a leader at ``v_lead`` [m/s] brakes no harder than b; -1 when none (wait)."""
+    if gap < p.s0:
+        return -1.0
+    n = int(p.v0 / INSERT_SPEED_STEP)
+    for m in range(n + 2):
+        vt = max(0.0, p.v0 - m * INSERT_SPEED_STEP)
+        if idm_accel(gap, vt, v_lead, p.v0, p.T, p.a, p.b, p.delta, p.s0) >= -p.b:
+            return vt
+        if vt == 0.0:
+            break
+    return -1.0
+
+
+@njit(cache=True)
+def incentive(p, w, routed, xi, vi, lane, tl, a_c, d_old, xl, vl, xf, vf, bc):
+    """Weighted incentive of changing from ``lane`` to ``tl``: (total, safe, reason).
+
+    a_c, d_old: the current-lane terms of the ego; (xl, vl), (xf, vf): target leader and
+    follower; w: the class weights; routed: heading for the off-ramp; bc: the broadcast.
+    """
+    a_c_new, d_new, safe = target_lane_terms(xi, vi, xl, vl, xf, vf, p.veh_len, p.b_safe,
+                                             p.v0, p.T, p.a, p.b, p.delta, p.s0)
+    if not safe:
+        return -INF, False, REASON_SPEED
+    ls = w.ls
+    term_m = 0.0
+    if routed:
+        ls *= anneal_factor(xi, p.ramp_pos, p.anneal)
+        h_old = mandatory_headway(xi, lane, TARGET_LANE, p.ramp_pos, p.x_safe)
+        h_new = mandatory_headway(xi, tl, TARGET_LANE, p.ramp_pos, p.x_safe)
+        if (w.realign != 0 and bc[BC_VALID] != 0.0 and xi < bc[BC_TAIL]
+                and bc[BC_HEAD] < p.ramp_pos):
+            adj = p.inc_lane + 1 if p.inc_lane + 1 < p.n_lanes else p.inc_lane - 1
+            x_int = intersection_point(xi, bc[BC_HEAD], bc[BC_SPEEDS + p.inc_lane],
+                                       bc[BC_SPEEDS + adj])
+            h_old = realigned_headway(h_old, p.ramp_pos, bc[BC_TAIL], x_int, p.x_safe,
+                                      p.ramp_pos)
+            h_new = realigned_headway(h_new, p.ramp_pos, bc[BC_TAIL], x_int, p.x_safe,
+                                      p.ramp_pos)
+        term_m = w.lm * mandatory_gain(h_old, h_new, vi, p.v0, p.T, p.a, p.b, p.delta, p.s0)
+    term_s = ls * (a_c_new - a_c) + w.lp * (d_new + d_old)
+    term_d = 0.0
+    if w.ld > 0.0 and bc[BC_VALID] != 0.0:
+        term_d = w.ld * downstream_gain(xi, vi, bc[BC_TAIL], bc[BC_SPEEDS + lane],
+                                        bc[BC_SPEEDS + tl], p.v0, p.T, p.a, p.b, p.delta, p.s0)
+    reason = REASON_SPEED
+    if abs(term_m) > abs(term_s) and abs(term_m) >= abs(term_d):
+        reason = REASON_MANDATORY
+    elif abs(term_d) > abs(term_s):
+        reason = REASON_DOWNSTREAM
+    return term_s + term_m + term_d, True, reason
+
+
+@njit(cache=True)
+def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec, rec_n,
+                 lcl, lcl_n):
+    """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
+
+    p: RUN_DTYPE record; cp: CLASS_DTYPE array [3]; arr_*: the arrival schedule (time [s],
+    lane, class, route) sorted by time; seed: the noise seed. rec_every > 0 records the
+    FCD rows (layout.FCD_COLUMNS) every rec_every steps into rec[rec_n[0]:] and the
+    lane-change log (layout.LC_COLUMNS) into lcl[lcl_n[0]:].
+    """
+    n_arr = arr_t.shape[0]
+    nl = p.n_lanes
+    cap = n_arr + 1
+    L = p.veh_len
+    dt = p.dt
+    x = np.zeros(cap)
+    v = np.zeros(cap)
+    acc = np.zeros(cap)
+    lane = np.zeros(cap, np.int64)
+    cls = np.zeros(cap, np.int64)
+    route = np.zeros(cap, np.int64)
+    next_lc = np.zeros(cap)
+    want = np.zeros(cap, np.int64)
+    order = np.empty((nl, cap), np.int64)
+    cnt = np.zeros(nl, np.int64)
+    queue = np.empty((nl, cap), np.int64)
+    q_head = np.zeros(nl, np.int64)
+    q_tail = np.zeros(nl, np.int64)
+    cands = np.empty(cap, np.int64)
+    bc = np.zeros(BC_SPEEDS + nl)
+    sqrt_dt = math.sqrt(dt)
+    use_bc = p.inc_kind != INCIDENT_NONE and (cp[HUMAN].broadcast + cp[CAV].broadcast) > 0
+    bc_steps = max(1, int(round(p.bc_period / dt)))
+
+    for i in range(n_arr):
+        cls[i + 1] = arr_cls[i]
+        route[i + 1] = arr_route[i]
+    if p.inc_kind != INCIDENT_NONE:
+        cls[0] = INCIDENT
+        lane[0] = p.inc_lane
+        x[0] = p.inc_pos
+        v[0] = 0.0 if p.inc_kind == INCIDENT_STOPPED else p.inc_speed
+        order[p.inc_lane, 0] = 0
+        cnt[p.inc_lane] = 1
+    released = 0
+    t_end = p.n_steps * dt
+    incident_exited = False
+
+    for step in range(-1, p.n_steps):
+        t = step * dt  # time at the start of this step
+        t_new = (step + 1) * dt
+        if step >= 0:
+            # 1. broadcast
+            if use_bc and step % bc_steps == 0:
+                if incident_exited:
+                    bc[BC_VALID] = 0.0
+                else:
+                    detect(order, cnt, x, v, 0, p.inc_lane, L, p.queue_speed, p.queue_gap,
+                           p.bc_window, p.v0, bc)
+                    add_noise(bc, p.sigma_x, p.sigma_v, seed, step // bc_steps)
+            # 2a. lane-change decisions on the state at t
+            n_cand = 0
+            for ln in range(nl):
+                pr = 0
+                pl = 0
+                for k in range(cnt[ln]):
+                    i = order[ln, k]
+                    xi = x[i]
+                    if ln > 0:
+                        while pr < cnt[ln - 1] and x[order[ln - 1, pr]] > xi:
+                            pr += 1
+                    if ln < nl - 1:
+                        while pl < cnt[ln + 1] and x[order[ln + 1, pl]] > xi:
+                            pl += 1
+                    if cls[i] == INCIDENT or t < next_lc[i]:
+                        continue
+                    routed = route[i] == RAMP
+                    if routed and xi >= p.ramp_pos - p.fail_offset:
+                        continue
+                    vi = v[i]
+                    w = cp[cls[i]]
+                    xl, vl = neighbour(order, cnt, ln, k - 1, x, v)
+                    xf, vf = neighbour(order, cnt, ln, k + 1, x, v)
+                    a_c, d_old = current_lane_terms(xi, vi, xl, vl, xf, vf, L, p.v0, p.T,
+                                                    p.a, p.b, p.delta, p.s0)
+                    best = p.threshold
+                    best_dir = 0
+                    if ln > 0:
+                        xl2, vl2 = neighbour(order, cnt, ln - 1, pr - 1, x, v)
+                        xf2, vf2 = neighbour(order, cnt, ln - 1, pr, x, v)
+                        g, safe, _ = incentive(p, w, routed, xi, vi, ln, ln - 1, a_c, d_old,
+                                               xl2, vl2, xf2, vf2, bc)
+                        if safe and g > best:
+                            best = g
+                            best_dir = -1
+                    if ln < nl - 1:
+                        xl2, vl2 = neighbour(order, cnt, ln + 1, pl - 1, x, v)
+                        xf2, vf2 = neighbour(order, cnt, ln + 1, pl, x, v)
+                        g, safe, _ = incentive(p, w, routed, xi, vi, ln, ln + 1, a_c, d_old,
+                                               xl2, vl2, xf2, vf2, bc)
+                        if safe and g > best:
+                            best = g
+                            best_dir = 1
+                    if best_dir != 0:
+                        want[i] = best_dir
+                        cands[n_cand] = i
+                        n_cand += 1
+            # 2b. apply front to back, re-checking safety against the lanes as changed
+            if n_cand > 0:
+                by_pos = np.argsort(-x[cands[:n_cand]], kind="mergesort")
+                for c in range(n_cand):
+                    i = cands[by_pos[c]]
+                    ln = lane[i]
+                    tl = ln + want[i]
+                    want[i] = 0
+                    xi = x[i]
+                    pt = first_not_ahead(order, cnt, tl, x, xi)
+                    xl2, vl2 = neighbour(order, cnt, tl, pt - 1, x, v)
+                    xf2, vf2 = neighbour(order, cnt, tl, pt, x, v)
+                    _, _, safe = target_lane_terms(xi, v[i], xl2, vl2, xf2, vf2, L, p.b_safe,
+                                                   p.v0, p.T, p.a, p.b, p.delta, p.s0)
+                    if not safe:
+                        continue
+                    k = first_not_ahead(order, cnt, ln, x, xi)
+                    while order[ln, k] != i:
+                        k += 1
+                    reason = REASON_SPEED
+                    if rec_every > 0:  # the logged reason, on the lanes as they are now
+                        xl, vl = neighbour(order, cnt, ln, k - 1, x, v)
+                        xf, vf = neighbour(order, cnt, ln, k + 1, x, v)
+                        a_c, d_old = current_lane_terms(xi, v[i], xl, vl, xf, vf, L, p.v0,
+                                                        p.T, p.a, p.b, p.delta, p.s0)
+                        _, _, reason = incentive(p, cp[cls[i]], route[i] == RAMP, xi, v[i], ln,
+                                                 tl, a_c, d_old, xl2, vl2, xf2, vf2, bc)
+                    for j in range(k, cnt[ln] - 1):
+                        order[ln, j] = order[ln, j + 1]
+                    cnt[ln] -= 1
+                    for j in range(cnt[tl], pt, -1):
+                        order[tl, j] = order[tl, j - 1]
+                    order[tl, pt] = i
+                    cnt[tl] += 1
+                    lane[i] = tl
+                    next_lc[i] = t + p.cooldown
+                    out[cls[i] * N_PER_CLASS + LANE_CHANGES] += 1.0
+                    if rec_every > 0:
+                        r = lcl_n[0]
+                        lcl[r, 0] = t
+                        lcl[r, 1] = i
+                        lcl[r, 2] = ln
+                        lcl[r, 3] = tl
+                        lcl[r, 4] = xi
+                        lcl[r, 5] = reason
+                        lcl_n[0] = r + 1
+            # 3. longitudinal update, front to back in each lane
+            for ln in range(nl):
+                x_lead_old = INF
+                v_lead_old = 0.0
+                x_lead_new = INF
+                v_lead_new = 0.0
+                for k in range(cnt[ln]):
+                    i = order[ln, k]
+                    xi = x[i]
+                    vi = v[i]
+                    if cls[i] == INCIDENT:
+                        v0i = p.inc_speed
+                    else:
+                        v0i = p.v0
+                    if cls[i] == INCIDENT and p.inc_kind == INCIDENT_STOPPED:
+                        ai = 0.0
+                        xn = xi
+                        vn = 0.0
+                    else:
+                        ai = idm_accel(x_lead_old - L - xi, vi, v_lead_old, v0i, p.T, p.a, p.b,
+                                       p.delta, p.s0)
+                        if cls[i] != INCIDENT and p.noise > 0.0:
+                            ai += sqrt_dt * p.noise * normal(seed, STREAM_ACCEL, i, step)
+                        vn = vi + ai * dt
+                        if vn < 0.0:
+                            xn = xi - vi * vi / (2.0 * ai)
+                            vn = 0.0
+                        else:
+                            xn = xi + 0.5 * (vi + vn) * dt
+                        limit = x_lead_new - L
+                        if xn > limit:
+                            xn = limit
+                            vn = min(vn, v_lead_new)
+                            out[GUARD] += 1.0
+                    if cls[i] != INCIDENT:
+                        out[cls[i] * N_PER_CLASS + SPEED_SUM] += vn
+                        out[cls[i] * N_PER_CLASS + VEH_STEPS] += 1.0
+                    x_lead_old = xi
+                    v_lead_old = vi
+                    x_lead_new = xn
+                    v_lead_new = vn
+                    x[i] = xn
+                    v[i] = vn
+                    acc[i] = ai
+            # 4. exits and off-ramp failures
+            for ln in range(nl):
+                kept = 0
+                for k in range(cnt[ln]):
+                    i = order[ln, k]
+                    gone = False
+                    if x[i] >= p.length:
+                        gone = True
+                        if cls[i] == INCIDENT:
+                            incident_exited = True
+                        else:
+                            out[cls[i] * N_PER_CLASS + EXITED_END] += 1.0
+                    elif route[i] == RAMP:
+                        if ln == TARGET_LANE and x[i] >= p.ramp_pos:
+                            gone = True
+                            out[cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
+                        elif ln != TARGET_LANE and x[i] >= p.ramp_pos - p.fail_offset:
+                            route[i] = FAILED
+                            out[cls[i] * N_PER_CLASS + FAILURES] += 1.0
+                    if not gone:
+                        order[ln, kept] = i
+                        kept += 1
+                cnt[ln] = kept
+        # 5. insertion at x = 0
+        while released < n_arr and arr_t[released] <= t_new + 1e-9:
+            ln = arr_lane[released]
+            queue[ln, q_tail[ln]] = released + 1
+            q_tail[ln] += 1
+            released += 1
+        for ln in range(nl):
+            if q_head[ln] == q_tail[ln]:
+                continue
+            i = queue[ln, q_head[ln]]
+            if cnt[ln] == 0:
+                vins = p.v0
+            else:
+                j = order[ln, cnt[ln] - 1]
+                vins = insert_speed(x[j] - L, v[j], p)
+            if vins < 0.0:
+                continue
+            q_head[ln] += 1
+            x[i] = 0.0
+            v[i] = vins
+            acc[i] = 0.0
+            lane[i] = ln
+            order[ln, cnt[ln]] = i
+            cnt[ln] += 1
+            out[cls[i] * N_PER_CLASS + ENTERED] += 1.0
+            if route[i] == RAMP:
+                out[cls[i] * N_PER_CLASS + ROUTED] += 1.0
+            if vins < p.v0:
+                out[REDUCED_INSERT] += 1.0
+        # 6. recording
+        if rec_every > 0 and (step + 1) % rec_every == 0:
+            r = rec_n[0]
+            for ln in range(nl):
+                for k in range(cnt[ln]):
+                    i = order[ln, k]
+                    rec[r, 0] = t_new
+                    rec[r, 1] = i
+                    rec[r, 2] = ln
+                    rec[r, 3] = x[i]
+                    rec[r, 4] = v[i]
+                    rec[r, 5] = acc[i]
+                    rec[r, 6] = cls[i]
+                    rec[r, 7] = route[i]
+                    r += 1
+            rec_n[0] = r
+        if incident_exited and p.stop_on_exit != 0:
+            t_end = t_new
+            break
+
+    waiting = 0
+    for ln in range(nl):
+        waiting += q_tail[ln] - q_head[ln]
+    out[T_END] = t_end
+    out[RELEASED] = released
+    out[WAITING] = waiting
+    out[INCIDENT_EXIT] = 1.0 if incident_exited else 0.0
+
+
+
+@njit(cache=True, parallel=True)
+def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr, seeds, out):
+    """Simulate runs r = 0..len(seeds)-1 in parallel; metrics into out[r, :].
+
+    rp: RUN_DTYPE [R]; cp: CLASS_DTYPE [R, 3]; arr_*: arrival schedules [R, A] padded,
+    n_arr [R] their lengths; seeds: int64 [R]; out: float64 [R, N_METRICS], zeroed.
+    """
+    for r in prange(seeds.shape[0]):
+        rec = np.zeros((0, 8))
+        lcl = np.zeros((0, 6))
+        counter = np.zeros(1, np.int64)
+        n = n_arr[r]
+        simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
+                     arr_route[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter)

@@ -1,0 +1,81 @@
+"""Incident broadcast (x_h, x_t, v_avg): detection from the simulation state, and its noise.
+
+The rules (documented in docs/model.md):
+- x_h is the incident vehicle's position.
+- x_t: walking upstream from the head in the incident lane, a vehicle belongs to the queue
+  while it is slower than ``queue_speed`` and its gap to the vehicle ahead is below
+  ``queue_gap``; x_t is the position of the last such vehicle (x_h when there is none).
+- v_avg[l]: mean speed of the vehicles of lane l with |x - x_t| <= window, the incident
+  vehicle included; the free-flow speed v0 when the window of a lane is empty.
+- Noise: N(0, sigma_x) on x_h and x_t, N(0, sigma_v) on each v_avg[l] (then clipped at 0),
+  redrawn at every broadcast update from the counter-based stream, so a run is
+  reproducible by seed.
+"""
+
+import numpy as np
+from numba import njit
+
+from neolane.rng import STREAM_DETECTION, normal
+
+BC_VALID, BC_HEAD, BC_TAIL, BC_SPEEDS = 0, 1, 2, 3
+"""Layout of a broadcast vector: [valid, x_h, x_t, v_avg[0], ..., v_avg[n_lanes - 1]]."""
+
+
+@njit(cache=True)
+def detect(order, cnt, x, v, inc_vid, inc_lane, veh_len, queue_speed, queue_gap, window, v0,
+           bc):
+    """Write the true broadcast of the incident ``inc_vid`` into ``bc``.
+
+    order[l, :cnt[l]]: vehicle ids of lane l sorted by decreasing position; x [m], v [m/s]
+    indexed by id; veh_len [m]; queue_speed [m/s], queue_gap [m], window [m], v0 [m/s].
+    """
+    n_lanes = cnt.shape[0]
+    k_head = -1
+    for k in range(cnt[inc_lane]):
+        if order[inc_lane, k] == inc_vid:
+            k_head = k
+            break
+    if k_head < 0:
+        bc[BC_VALID] = 0.0
+        return
+    x_head = x[inc_vid]
+    x_tail = x_head
+    ahead = inc_vid
+    for k in range(k_head + 1, cnt[inc_lane]):
+        j = order[inc_lane, k]
+        if v[j] < queue_speed and x[ahead] - veh_len - x[j] < queue_gap:
+            x_tail = x[j]
+            ahead = j
+        else:
+            break
+    bc[BC_VALID] = 1.0
+    bc[BC_HEAD] = x_head
+    bc[BC_TAIL] = x_tail
+    for lane in range(n_lanes):
+        total = 0.0
+        n = 0
+        for k in range(cnt[lane]):
+            j = order[lane, k]
+            if abs(x[j] - x_tail) <= window:
+                total += v[j]
+                n += 1
+        bc[BC_SPEEDS + lane] = total / n if n > 0 else v0
+
+
+@njit(cache=True)
+def add_noise(bc, sigma_x, sigma_v, seed, update):
+    """Add the detection noise of broadcast update number ``update`` to ``bc`` in place."""
+    if bc[BC_VALID] == 0.0:
+        return
+    if sigma_x > 0.0:
+        bc[BC_HEAD] += sigma_x * normal(seed, STREAM_DETECTION, 0, update)
+        bc[BC_TAIL] += sigma_x * normal(seed, STREAM_DETECTION, 1, update)
+    if sigma_v > 0.0:
+        for lane in range(bc.shape[0] - BC_SPEEDS):
+            s = bc[BC_SPEEDS + lane] + sigma_v * normal(seed, STREAM_DETECTION, 2 + lane, update)
+            bc[BC_SPEEDS + lane] = max(0.0, s)
+
+
+def empty_broadcast(n_lanes: int) -> np.ndarray:
+    """An invalid broadcast vector for ``n_lanes`` lanes."""
+    return np.zeros(BC_SPEEDS + n_lanes)

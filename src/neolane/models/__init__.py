@@ -1,0 +1,1 @@
+"""Pure, compiled driver models: IDM car following, MOBIL and NEO incentives."""

@@ -1,0 +1,42 @@
+"""MOBIL (Kesting, Treiber, Helbing 2007): speed-gain terms and the safety criterion.
+
+A missing neighbour is encoded by an infinite position: a leader at +inf, a follower at
+-inf (with speed 0). Gaps are then infinite and IDM reduces to its free-road term, so the
+follower's gain vanishes and the safety criterion holds, as MOBIL requires.
+All positions are front-bumper positions [m], speeds [m/s], accelerations [m/s2].
+"""
+
+from numba import njit
+
+from neolane.models.idm import idm_accel
+
+
+@njit(cache=True)
+def current_lane_terms(x, v, xl, vl, xf, vf, length, v0, T, a, b, delta, s0):
+    """Terms of the current lane: (a_c, a~_o - a_o).
+
+    a_c: the ego's acceleration behind its leader (xl, vl). a~_o - a_o: the change of
+    the old follower's (xf, vf) acceleration when the ego leaves and the follower then
+    follows the ego's leader. ``length`` is the vehicle length [m].
+    """
+    a_c = idm_accel(xl - length - x, v, vl, v0, T, a, b, delta, s0)
+    a_o = idm_accel(x - length - xf, vf, v, v0, T, a, b, delta, s0)
+    a_o_new = idm_accel(xl - length - xf, vf, vl, v0, T, a, b, delta, s0)
+    return a_c, a_o_new - a_o
+
+
+@njit(cache=True)
+def target_lane_terms(x, v, xl, vl, xf, vf, length, b_safe, v0, T, a, b, delta, s0):
+    """Terms of a target lane with leader (xl, vl) and follower (xf, vf).
+
+    Returns (a~_c, a~_n - a_n, safe). safe: no overlap with either new neighbour, and
+    both the new follower's and the ego's own accelerations after the change are
+    >= -b_safe (b_safe > 0 is a magnitude).
+    """
+    gap_front = xl - length - x
+    gap_back = x - length - xf
+    a_c_new = idm_accel(gap_front, v, vl, v0, T, a, b, delta, s0)
+    a_n = idm_accel(xl - length - xf, vf, vl, v0, T, a, b, delta, s0)
+    a_n_new = idm_accel(gap_back, vf, v, v0, T, a, b, delta, s0)
+    safe = gap_front > 0.0 and gap_back > 0.0 and a_n_new >= -b_safe and a_c_new >= -b_safe
+    return a_c_new, a_n_new - a_n, safe
