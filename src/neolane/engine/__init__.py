@@ -75,12 +75,28 @@ def pack_classes(spec: RunSpec) -> np.ndarray:
     return c
 
 
-def simulate(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
-    """Simulate len(specs) independent runs in one parallel compiled call.
+def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> np.ndarray:
+    """Simulate len(specs) independent runs in parallel compiled calls.
 
     Returns the raw accumulator matrix [R, N_METRICS] (columns in engine.layout); use
-    :func:`neolane.metrics.summarise` for the derived metrics.
+    :func:`neolane.metrics.run_metrics` for the derived metrics. With ``progress`` the
+    batch goes in chunks of a few runs per thread behind a progress bar (on stderr).
     """
+    if not progress or len(specs) <= 1:
+        return _simulate_batch(specs, seeds)
+    import numba
+    from tqdm import tqdm
+
+    chunk = 2 * numba.get_num_threads()
+    parts = []
+    with tqdm(total=len(specs), unit="run", desc="simulating") as bar:
+        for start in range(0, len(specs), chunk):
+            parts.append(_simulate_batch(specs[start:start + chunk], seeds[start:start + chunk]))
+            bar.update(len(parts[-1]))
+    return np.concatenate(parts)
+
+
+def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
     from neolane.engine.kernel import run_batch
 
     if len(specs) != len(seeds):

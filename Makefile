@@ -1,0 +1,32 @@
+# Two entry points (README): `make demo` and `make test`. Each creates .venv if needed.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: demo test bench clean
+
+$(BIN)/activate:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e .
+	touch $@
+
+$(VENV)/.installed-dev: pyproject.toml | $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(VENV)/.installed $@
+
+demo: $(VENV)/.installed
+	$(BIN)/neolane run discretionary --incident stopped --inflow 1200 --seeds 10 \
+		--trajectories out/demo_fcd.csv --plot out/demo_time_space.png
+	@echo "demo outputs: out/demo_time_space.png, out/demo_fcd.csv, out/demo_fcd_lanechanges.csv"
+
+test: $(VENV)/.installed-dev
+	$(BIN)/python -m pytest
+
+bench: $(VENV)/.installed
+	$(BIN)/python -m benchmarks.engine_throughput
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .hypothesis
