@@ -1,0 +1,106 @@
+"""Command line: tables, JSON, outputs with their resolved configuration, bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from neolane import config
+from neolane.cli import main
+
+FAST = ["--horizon", "60", "--seeds", "3"]
+
+
+def test_json_summary_has_ci_per_class(capsys):
+    assert main(["run", "discretionary", "--incident", "stopped", "--inflow", "1200",
+                 "--penetration", "0.3", "--json", *FAST]) == 0
+    out = json.loads(capsys.readouterr().out)
+    speed = out["summary"]["avg_speed_all"]
+    assert speed["n"] == 3 and speed["low"] <= speed["mean"] <= speed["high"]
+    assert 0 < speed["mean"] <= 21
+    assert out["seeds"] == [0, 1, 2]
+    assert out["spec"]["demand"]["penetration"] == 0.3
+    cav = [r["entered_cav"] for r in out["runs"]]
+    human = [r["entered_human"] for r in out["runs"]]
+    assert all(c > 0 for c in cav) and all(h > c for h, c in zip(human, cav))
+
+
+def test_table_output(capsys):
+    assert main(["run", "mandatory", *FAST]) == 0
+    text = capsys.readouterr().out
+    assert "failure_rate" in text and "avg_speed [m/s]" in text
+    assert text.splitlines()[1].split()[0] == "metric"
+
+
+def test_outputs_and_resolved_config_round_trip(tmp_path, capsys):
+    traj = tmp_path / "fcd.csv"
+    plot = tmp_path / "ts.png"
+    assert main(["run", "discretionary", "--incident", "slow", "--set", "idm.T=1.4",
+                 "--trajectories", str(traj), "--plot", str(plot), *FAST]) == 0
+    capsys.readouterr()
+    header = traj.read_text().splitlines()[0]
+    assert header == "time,id,lane,pos,speed,accel,class,route"
+    lc_header = (tmp_path / "fcd_lanechanges.csv").read_text().splitlines()[0]
+    assert lc_header == "time,id,from,to,pos,reason"
+    assert plot.stat().st_size > 10_000
+    cfg = tmp_path / "fcd.csv.config.toml"
+    assert cfg.exists() and (tmp_path / "ts.png.config.toml").exists()
+    # the saved configuration resolves to the same spec
+    settings = config.merge(config.defaults(), config.load_toml(str(cfg)))
+    spec = config.resolve(settings)
+    assert spec.idm.T == 1.4 and spec.incident.kind == "slow" and spec.sim.horizon == 60.0
+
+
+def test_config_file_sets_options_and_sections(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('scenario = "mandatory"\ninflow = 800\nseeds = 2\nhorizon = 50\njson = true\n'
+                   '[lc]\ncooldown = 5.0\n')
+    assert main(["run", "--config", str(cfg)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["spec"]["demand"]["inflow"] == 800.0
+    assert out["spec"]["lc"]["cooldown"] == 5.0
+    assert out["spec"]["road"]["ramp_pos"] == 1900.0
+    assert len(out["runs"]) == 2
+
+
+@pytest.mark.parametrize("argv,field", [
+    (["run", "highway"], "scenario"),
+    (["run", "discretionary", "--inflow", "-5"], "inflow"),
+    (["run", "discretionary", "--penetration", "1.5"], "penetration"),
+    (["run", "discretionary", "--dt", "0"], "dt"),
+    (["run", "discretionary", "--model", "greedy"], "model"),
+    (["run", "discretionary", "--incident", "fire"], "incident"),
+    (["run", "discretionary", "--seeds", "0"], "seeds"),
+    (["run", "discretionary", "--set", "idm.q=1"], "idm.q"),
+    (["run", "discretionary", "--set", "idm.T=-1"], "idm.T"),
+    (["run", "discretionary", "--trajectories", "x.txt"], "trajectories"),
+    (["run", "discretionary", "--inflow", "abc"], "inflow"),
+])
+def test_bad_input_is_one_line_naming_the_field(argv, field, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
+
+
+def test_unknown_config_field(tmp_path, capsys):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text('scenario = "discretionary"\ninflw = 3\n')
+    assert main(["run", "--config", str(cfg)]) == 2
+    assert "inflw: unknown field" in capsys.readouterr().err
+
+
+def test_console_script_exits_2_without_traceback():
+    proc = subprocess.run([sys.executable, "-m", "neolane.cli", "run", "discretionary",
+                           "--penetration", "-1"], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip() == "neolane: error: penetration: must be in [0, 1], got -1.0"
+
+
+def test_help_states_units_and_defaults(capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = capsys.readouterr().out
+    for needle in ("[veh/h/lane]", "(default: 1200)", "[m]", "[m/s]", "[s]"):
+        assert needle in text

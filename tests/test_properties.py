@@ -1,0 +1,76 @@
+"""Invariants over random parameters (hypothesis): no overlap, speeds >= 0, conservation,
+determinism by seed."""
+
+import numpy as np
+from helpers import min_gap, on_road_at_end, small_spec
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from neolane import engine, metrics
+from neolane.drivers import MODELS
+from neolane.params import Demand, IDMParams, Incident, LaneChangeParams, Road, SimParams
+
+specs = st.builds(
+    lambda length, lanes, inflow, pen, kind, pos_frac, speed, noise, cooldown, model, ramp:
+    small_spec(
+        length=length, n_lanes=lanes, horizon=90.0,
+        road=Road(length=length, n_lanes=lanes,
+                  ramp_pos=length * 0.8 if ramp else None),
+        demand=Demand(inflow=inflow, penetration=pen, routed_share=0.3 if ramp else 0.0),
+        incident=Incident(kind, lane=0, pos=length * pos_frac,
+                          speed=speed if kind == "slow" else 0.0),
+        idm=IDMParams(accel_noise=noise),
+        lc=LaneChangeParams(cooldown=cooldown),
+        cav=MODELS[model],
+        sim=SimParams(dt=0.25, horizon=90.0)),
+    length=st.floats(200.0, 1000.0),
+    lanes=st.integers(1, 4),
+    inflow=st.floats(200.0, 2500.0),
+    pen=st.floats(0.0, 1.0),
+    kind=st.sampled_from(["none", "stopped", "slow"]),
+    pos_frac=st.floats(0.05, 0.9),
+    speed=st.floats(1.0, 15.0),
+    noise=st.sampled_from([0.0, 0.2, 1.0]),
+    cooldown=st.sampled_from([0.0, 3.0]),
+    model=st.sampled_from(sorted(MODELS)),
+    ramp=st.booleans(),
+)
+
+SETTINGS = settings(max_examples=30, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+@SETTINGS
+@given(spec=specs, seed=st.integers(0, 2 ** 31))
+def test_no_overlap_nonnegative_speed_conservation(spec, seed):
+    rec = engine.simulate_recorded(spec, seed, record_every=1)
+    m = metrics.run_metrics(rec.metrics, spec.road.n_lanes)
+    assert min_gap(rec.fcd, spec.idm.length) >= 0.0
+    assert rec.fcd["speed"].min() >= 0.0
+    assert m["entered_all"] == m["exited_all"] + on_road_at_end(rec)
+    assert m["entered_all"] + m["waiting"] == rec.metrics[engine.layout.RELEASED]
+    assert np.all((rec.fcd["lane"] >= 0) & (rec.fcd["lane"] < spec.road.n_lanes))
+    # every lane change moves to an adjacent lane
+    assert np.all(np.abs(rec.lane_changes["to"] - rec.lane_changes["from"]) == 1)
+
+
+@SETTINGS
+@given(spec=specs, seed=st.integers(0, 2 ** 31))
+def test_same_seed_gives_identical_runs(spec, seed):
+    a = engine.simulate_recorded(spec, seed, record_every=2)
+    b = engine.simulate_recorded(spec, seed, record_every=2)
+    assert np.array_equal(a.metrics, b.metrics)
+    for k in a.fcd:
+        assert np.array_equal(a.fcd[k], b.fcd[k])
+    for k in a.lane_changes:
+        assert np.array_equal(a.lane_changes[k], b.lane_changes[k])
+
+
+@SETTINGS
+@given(spec=specs, seed=st.integers(0, 2 ** 31))
+def test_lane_change_cooldown_is_respected(spec, seed):
+    lc = engine.simulate_recorded(spec, seed, record_every=8).lane_changes
+    for vid in np.unique(lc["id"]):
+        times = lc["time"][lc["id"] == vid]
+        assert np.all(np.diff(times) >= spec.lc.cooldown - 1e-9)
+        assert np.all(np.diff(times) > 0)
