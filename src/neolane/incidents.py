@@ -26,12 +26,13 @@ def detect(order, cnt, x, v, inc_vid, inc_lane, veh_len, queue_speed, queue_gap,
            bc):
     """Write the true broadcast of the incident ``inc_vid`` into ``bc``.
 
-    order[l, :cnt[l]]: vehicle ids of lane l sorted by decreasing position; x [m], v [m/s]
-    indexed by id; veh_len [m]; queue_speed [m/s], queue_gap [m], window [m], v0 [m/s].
+    order[l, 1:cnt[l] + 1]: vehicle ids of lane l sorted by decreasing position (the
+    engine's layout, with sentinels at both ends); x [m], v [m/s] indexed by id; veh_len
+    [m]; queue_speed [m/s], queue_gap [m], window [m], v0 [m/s].
     """
     n_lanes = cnt.shape[0]
     k_head = -1
-    for k in range(cnt[inc_lane]):
+    for k in range(1, cnt[inc_lane] + 1):
         if order[inc_lane, k] == inc_vid:
             k_head = k
             break
@@ -41,7 +42,7 @@ def detect(order, cnt, x, v, inc_vid, inc_lane, veh_len, queue_speed, queue_gap,
     x_head = x[inc_vid]
     x_tail = x_head
     ahead = inc_vid
-    for k in range(k_head + 1, cnt[inc_lane]):
+    for k in range(k_head + 1, cnt[inc_lane] + 1):
         j = order[inc_lane, k]
         if v[j] < queue_speed and x[ahead] - veh_len - x[j] < queue_gap:
             x_tail = x[j]
@@ -54,7 +55,7 @@ def detect(order, cnt, x, v, inc_vid, inc_lane, veh_len, queue_speed, queue_gap,
     for lane in range(n_lanes):
         total = 0.0
         n = 0
-        for k in range(cnt[lane]):
+        for k in range(1, cnt[lane] + 1):
             j = order[lane, k]
             if abs(x[j] - x_tail) <= window:
                 total += v[j]

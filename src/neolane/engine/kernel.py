@@ -1,10 +1,12 @@
 """The compiled step loop: one call simulates a whole run, ``run_batch`` a batch of runs.
 
 Per run, vehicles live in flat arrays indexed by vehicle id (0 is the incident vehicle,
-arrival i has id i + 1). Each lane keeps ``order[lane, :cnt[lane]]``, its vehicle ids
-sorted by decreasing position; the order is kept incrementally (vehicles never pass each
-other within a lane; lane changes and insertions insert at the sorted place), so every
-neighbour query is a pointer walk or a binary search, never O(N^2).
+arrival i has id i + 1). Each lane keeps ``order[lane, 1:cnt[lane] + 1]``, its vehicle
+ids sorted by decreasing position, between two sentinels; the order is kept incrementally
+(vehicles never pass each other within a lane; lane changes and insertions insert at the
+sorted place), so every neighbour query is a pointer walk or a binary search, never
+O(N^2). Helpers in the step loop take scalars and tuples only: passing arrays to
+functions costs atomic reference counting in every call.
 
 One step of length dt (the rules are in docs/model.md):
 1. broadcast update (every ``bc_period`` s, when a class uses it);
@@ -23,17 +25,13 @@ from numba import njit, prange
 
 from neolane.engine.layout import (
     CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, HUMAN, INCIDENT,
-    INCIDENT_EXIT, INCIDENT_NONE, INCIDENT_STOPPED, LANE_CHANGES, N_PER_CLASS, RAMP, REASON_DOWNSTREAM,
-    REASON_MANDATORY, REASON_SPEED, REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END,
-    VEH_STEPS, WAITING,
+    INCIDENT_EXIT, INCIDENT_NONE, INCIDENT_STOPPED, LANE_CHANGES, N_PER_CLASS, RAMP,
+    REASON_SPEED, REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
 )
 from neolane.incidents import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, add_noise, detect
 from neolane.models.idm import idm_accel
+from neolane.models.incentive import lane_change_incentive
 from neolane.models.mobil import current_lane_terms, target_lane_terms
-from neolane.models.neo import (
-    anneal_factor, downstream_gain, intersection_point, mandatory_gain, mandatory_headway,
-    realigned_headway,
-)
 from neolane.rng import STREAM_ACCEL, normal
 
 INF = math.inf
@@ -45,9 +43,10 @@ TARGET_LANE = 0
 
 @njit(cache=True)
 def first_not_ahead(order, cnt, lane, x, xi):
-    """Index in lane ``lane`` of the first vehicle at position <= xi (binary search)."""
-    lo = 0
-    hi = cnt[lane]
+    """Index in ``order[lane]`` of the first entry at position <= xi (binary search over
+    1..cnt[lane] + 1; the back sentinel at -inf always qualifies)."""
+    lo = 1
+    hi = cnt[lane] + 1
     while lo < hi:
         mid = (lo + hi) // 2
         if x[order[lane, mid]] > xi:
@@ -55,18 +54,6 @@ def first_not_ahead(order, cnt, lane, x, xi):
         else:
             hi = mid
     return lo
-
-
-@njit(cache=True)
-def neighbour(order, cnt, lane, k, x, v):
-    """(position, speed) of entry k of a lane; (+inf, 0) before the front, (-inf, 0) past
-    the back: the encoding of a missing neighbour."""
-    if k < 0:
-        return INF, 0.0
-    if k >= cnt[lane]:
-        return -INF, 0.0
-    j = order[lane, k]
-    return x[j], v[j]
 
 
 @njit(cache=True)
@@ -86,46 +73,6 @@ def insert_speed(gap, v_lead, p):
 
 
 @njit(cache=True)
-def incentive(p, w, routed, xi, vi, lane, tl, a_c, d_old, xl, vl, xf, vf, bc):
-    """Weighted incentive of changing from ``lane`` to ``tl``: (total, safe, reason).
-
-    a_c, d_old: the current-lane terms of the ego; (xl, vl), (xf, vf): target leader and
-    follower; w: the class weights; routed: heading for the off-ramp; bc: the broadcast.
-    """
-    a_c_new, d_new, safe = target_lane_terms(xi, vi, xl, vl, xf, vf, p.veh_len, p.b_safe,
-                                             p.v0, p.T, p.a, p.b, p.delta, p.s0)
-    if not safe:
-        return -INF, False, REASON_SPEED
-    ls = w.ls
-    term_m = 0.0
-    if routed:
-        ls *= anneal_factor(xi, p.ramp_pos, p.anneal)
-        h_old = mandatory_headway(xi, lane, TARGET_LANE, p.ramp_pos, p.x_safe)
-        h_new = mandatory_headway(xi, tl, TARGET_LANE, p.ramp_pos, p.x_safe)
-        if (w.realign != 0 and bc[BC_VALID] != 0.0 and xi < bc[BC_TAIL]
-                and bc[BC_HEAD] < p.ramp_pos):
-            adj = p.inc_lane + 1 if p.inc_lane + 1 < p.n_lanes else p.inc_lane - 1
-            x_int = intersection_point(xi, bc[BC_HEAD], bc[BC_SPEEDS + p.inc_lane],
-                                       bc[BC_SPEEDS + adj])
-            h_old = realigned_headway(h_old, p.ramp_pos, bc[BC_TAIL], x_int, p.x_safe,
-                                      p.ramp_pos)
-            h_new = realigned_headway(h_new, p.ramp_pos, bc[BC_TAIL], x_int, p.x_safe,
-                                      p.ramp_pos)
-        term_m = w.lm * mandatory_gain(h_old, h_new, vi, p.v0, p.T, p.a, p.b, p.delta, p.s0)
-    term_s = ls * (a_c_new - a_c) + w.lp * (d_new + d_old)
-    term_d = 0.0
-    if w.ld > 0.0 and bc[BC_VALID] != 0.0:
-        term_d = w.ld * downstream_gain(xi, vi, bc[BC_TAIL], bc[BC_SPEEDS + lane],
-                                        bc[BC_SPEEDS + tl], p.v0, p.T, p.a, p.b, p.delta, p.s0)
-    reason = REASON_SPEED
-    if abs(term_m) > abs(term_s) and abs(term_m) >= abs(term_d):
-        reason = REASON_MANDATORY
-    elif abs(term_d) > abs(term_s):
-        reason = REASON_DOWNSTREAM
-    return term_s + term_m + term_d, True, reason
-
-
-@njit(cache=True)
 def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec, rec_n,
                  lcl, lcl_n):
     """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
@@ -134,21 +81,32 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
     lane, class, route) sorted by time; seed: the noise seed. rec_every > 0 records the
     FCD rows (layout.FCD_COLUMNS) every rec_every steps into rec[rec_n[0]:] and the
     lane-change log (layout.LC_COLUMNS) into lcl[lcl_n[0]:].
+
+    Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
+    sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
+    x = -inf, v = 0), so every neighbour is a plain array read: a missing leader is at
+    +inf, a missing follower at -inf, the encoding the MOBIL terms expect.
     """
     n_arr = arr_t.shape[0]
     nl = p.n_lanes
     cap = n_arr + 1
+    front = cap
+    back = cap + 1
     L = p.veh_len
     dt = p.dt
-    x = np.zeros(cap)
-    v = np.zeros(cap)
+    x = np.zeros(cap + 2)
+    v = np.zeros(cap + 2)
+    x[front] = INF
+    x[back] = -INF
     acc = np.zeros(cap)
     lane = np.zeros(cap, np.int64)
     cls = np.zeros(cap, np.int64)
     route = np.zeros(cap, np.int64)
     next_lc = np.zeros(cap)
     want = np.zeros(cap, np.int64)
-    order = np.empty((nl, cap), np.int64)
+    order = np.empty((nl, cap + 2), np.int64)
+    order[:, 0] = front
+    order[:, 1] = back
     cnt = np.zeros(nl, np.int64)
     queue = np.empty((nl, cap), np.int64)
     q_head = np.zeros(nl, np.int64)
@@ -156,8 +114,18 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
     cands = np.empty(cap, np.int64)
     bc = np.zeros(BC_SPEEDS + nl)
     sqrt_dt = math.sqrt(dt)
+    idm = (p.v0, p.T, p.a, p.b, p.delta, p.s0)
+    road = (L, p.b_safe, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
+    weights = np.zeros((cp.shape[0], 5))
+    for c in range(cp.shape[0]):
+        weights[c, 0] = cp[c].ls
+        weights[c, 1] = cp[c].lp
+        weights[c, 2] = cp[c].ld
+        weights[c, 3] = cp[c].lm
+        weights[c, 4] = cp[c].realign
     use_bc = p.inc_kind != INCIDENT_NONE and (cp[HUMAN].broadcast + cp[CAV].broadcast) > 0
     bc_steps = max(1, int(round(p.bc_period / dt)))
+    inc_adj = p.inc_lane + 1 if p.inc_lane + 1 < nl else max(p.inc_lane - 1, 0)
 
     for i in range(n_arr):
         cls[i + 1] = arr_cls[i]
@@ -167,7 +135,8 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
         lane[0] = p.inc_lane
         x[0] = p.inc_pos
         v[0] = 0.0 if p.inc_kind == INCIDENT_STOPPED else p.inc_speed
-        order[p.inc_lane, 0] = 0
+        order[p.inc_lane, 1] = 0
+        order[p.inc_lane, 2] = back
         cnt[p.inc_lane] = 1
     released = 0
     t_end = p.n_steps * dt
@@ -188,16 +157,16 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
             # 2a. lane-change decisions on the state at t
             n_cand = 0
             for ln in range(nl):
-                pr = 0
-                pl = 0
-                for k in range(cnt[ln]):
+                pr = 1
+                pl = 1
+                for k in range(1, cnt[ln] + 1):
                     i = order[ln, k]
                     xi = x[i]
                     if ln > 0:
-                        while pr < cnt[ln - 1] and x[order[ln - 1, pr]] > xi:
+                        while x[order[ln - 1, pr]] > xi:
                             pr += 1
                     if ln < nl - 1:
-                        while pl < cnt[ln + 1] and x[order[ln + 1, pl]] > xi:
+                        while x[order[ln + 1, pl]] > xi:
                             pl += 1
                     if cls[i] == INCIDENT or t < next_lc[i]:
                         continue
@@ -205,29 +174,31 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
                     if routed and xi >= p.ramp_pos - p.fail_offset:
                         continue
                     vi = v[i]
-                    w = cp[cls[i]]
-                    xl, vl = neighbour(order, cnt, ln, k - 1, x, v)
-                    xf, vf = neighbour(order, cnt, ln, k + 1, x, v)
-                    a_c, d_old = current_lane_terms(xi, vi, xl, vl, xf, vf, L, p.v0, p.T,
-                                                    p.a, p.b, p.delta, p.s0)
+                    ci = cls[i]
+                    w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3],
+                         weights[ci, 4])
+                    lead = order[ln, k - 1]
+                    fol = order[ln, k + 1]
+                    a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
+                                                    p.v0, p.T, p.a, p.b, p.delta, p.s0)
                     best = p.threshold
                     best_dir = 0
-                    if ln > 0:
-                        xl2, vl2 = neighbour(order, cnt, ln - 1, pr - 1, x, v)
-                        xf2, vf2 = neighbour(order, cnt, ln - 1, pr, x, v)
-                        g, safe, _ = incentive(p, w, routed, xi, vi, ln, ln - 1, a_c, d_old,
-                                               xl2, vl2, xf2, vf2, bc)
+                    for d in (-1, 1):
+                        tl = ln + d
+                        if tl < 0 or tl >= nl:
+                            continue
+                        pt = pr if d < 0 else pl
+                        lead2 = order[tl, pt - 1]
+                        fol2 = order[tl, pt]
+                        bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln],
+                               bc[BC_SPEEDS + tl], bc[BC_SPEEDS + p.inc_lane],
+                               bc[BC_SPEEDS + inc_adj])
+                        g, safe, _ = lane_change_incentive(
+                            xi, vi, ln, tl, a_c, d_old, x[lead2], v[lead2], x[fol2], v[fol2],
+                            routed, w, bcs, road, idm)
                         if safe and g > best:
                             best = g
-                            best_dir = -1
-                    if ln < nl - 1:
-                        xl2, vl2 = neighbour(order, cnt, ln + 1, pl - 1, x, v)
-                        xf2, vf2 = neighbour(order, cnt, ln + 1, pl, x, v)
-                        g, safe, _ = incentive(p, w, routed, xi, vi, ln, ln + 1, a_c, d_old,
-                                               xl2, vl2, xf2, vf2, bc)
-                        if safe and g > best:
-                            best = g
-                            best_dir = 1
+                            best_dir = d
                     if best_dir != 0:
                         want[i] = best_dir
                         cands[n_cand] = i
@@ -242,10 +213,11 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
                     want[i] = 0
                     xi = x[i]
                     pt = first_not_ahead(order, cnt, tl, x, xi)
-                    xl2, vl2 = neighbour(order, cnt, tl, pt - 1, x, v)
-                    xf2, vf2 = neighbour(order, cnt, tl, pt, x, v)
-                    _, _, safe = target_lane_terms(xi, v[i], xl2, vl2, xf2, vf2, L, p.b_safe,
-                                                   p.v0, p.T, p.a, p.b, p.delta, p.s0)
+                    lead2 = order[tl, pt - 1]
+                    fol2 = order[tl, pt]
+                    _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2],
+                                                   v[fol2], L, p.b_safe, p.v0, p.T, p.a, p.b,
+                                                   p.delta, p.s0)
                     if not safe:
                         continue
                     k = first_not_ahead(order, cnt, ln, x, xi)
@@ -253,16 +225,24 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
                         k += 1
                     reason = REASON_SPEED
                     if rec_every > 0:  # the logged reason, on the lanes as they are now
-                        xl, vl = neighbour(order, cnt, ln, k - 1, x, v)
-                        xf, vf = neighbour(order, cnt, ln, k + 1, x, v)
-                        a_c, d_old = current_lane_terms(xi, v[i], xl, vl, xf, vf, L, p.v0,
-                                                        p.T, p.a, p.b, p.delta, p.s0)
-                        _, _, reason = incentive(p, cp[cls[i]], route[i] == RAMP, xi, v[i], ln,
-                                                 tl, a_c, d_old, xl2, vl2, xf2, vf2, bc)
-                    for j in range(k, cnt[ln] - 1):
+                        ci = cls[i]
+                        lead = order[ln, k - 1]
+                        fol = order[ln, k + 1]
+                        a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol],
+                                                        v[fol], L, p.v0, p.T, p.a, p.b,
+                                                        p.delta, p.s0)
+                        bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln],
+                               bc[BC_SPEEDS + tl], bc[BC_SPEEDS + p.inc_lane],
+                               bc[BC_SPEEDS + inc_adj])
+                        w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3],
+                             weights[ci, 4])
+                        _, _, reason = lane_change_incentive(
+                            xi, v[i], ln, tl, a_c, d_old, x[lead2], v[lead2], x[fol2],
+                            v[fol2], route[i] == RAMP, w, bcs, road, idm)
+                    for j in range(k, cnt[ln] + 1):  # remove (the back sentinel moves up)
                         order[ln, j] = order[ln, j + 1]
                     cnt[ln] -= 1
-                    for j in range(cnt[tl], pt, -1):
+                    for j in range(cnt[tl] + 2, pt, -1):  # insert at pt
                         order[tl, j] = order[tl, j - 1]
                     order[tl, pt] = i
                     cnt[tl] += 1
@@ -284,19 +264,16 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
                 v_lead_old = 0.0
                 x_lead_new = INF
                 v_lead_new = 0.0
-                for k in range(cnt[ln]):
+                for k in range(1, cnt[ln] + 1):
                     i = order[ln, k]
                     xi = x[i]
                     vi = v[i]
-                    if cls[i] == INCIDENT:
-                        v0i = p.inc_speed
-                    else:
-                        v0i = p.v0
                     if cls[i] == INCIDENT and p.inc_kind == INCIDENT_STOPPED:
                         ai = 0.0
                         xn = xi
                         vn = 0.0
                     else:
+                        v0i = p.inc_speed if cls[i] == INCIDENT else p.v0
                         ai = idm_accel(x_lead_old - L - xi, vi, v_lead_old, v0i, p.T, p.a, p.b,
                                        p.delta, p.s0)
                         if cls[i] != INCIDENT and p.noise > 0.0:
@@ -325,7 +302,7 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
             # 4. exits and off-ramp failures
             for ln in range(nl):
                 kept = 0
-                for k in range(cnt[ln]):
+                for k in range(1, cnt[ln] + 1):
                     i = order[ln, k]
                     gone = False
                     if x[i] >= p.length:
@@ -342,9 +319,10 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
                             route[i] = FAILED
                             out[cls[i] * N_PER_CLASS + FAILURES] += 1.0
                     if not gone:
-                        order[ln, kept] = i
                         kept += 1
+                        order[ln, kept] = i
                 cnt[ln] = kept
+                order[ln, kept + 1] = back
         # 5. insertion at x = 0
         while released < n_arr and arr_t[released] <= t_new + 1e-9:
             ln = arr_lane[released]
@@ -358,7 +336,7 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
             if cnt[ln] == 0:
                 vins = p.v0
             else:
-                j = order[ln, cnt[ln] - 1]
+                j = order[ln, cnt[ln]]
                 vins = insert_speed(x[j] - L, v[j], p)
             if vins < 0.0:
                 continue
@@ -367,8 +345,9 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
             v[i] = vins
             acc[i] = 0.0
             lane[i] = ln
-            order[ln, cnt[ln]] = i
             cnt[ln] += 1
+            order[ln, cnt[ln]] = i
+            order[ln, cnt[ln] + 1] = back
             out[cls[i] * N_PER_CLASS + ENTERED] += 1.0
             if route[i] == RAMP:
                 out[cls[i] * N_PER_CLASS + ROUTED] += 1.0
@@ -378,7 +357,7 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
         if rec_every > 0 and (step + 1) % rec_every == 0:
             r = rec_n[0]
             for ln in range(nl):
-                for k in range(cnt[ln]):
+                for k in range(1, cnt[ln] + 1):
                     i = order[ln, k]
                     rec[r, 0] = t_new
                     rec[r, 1] = i
@@ -401,7 +380,6 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
     out[RELEASED] = released
     out[WAITING] = waiting
     out[INCIDENT_EXIT] = 1.0 if incident_exited else 0.0
-
 
 
 @njit(cache=True, parallel=True)

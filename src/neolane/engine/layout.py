@@ -16,7 +16,7 @@ MAIN, RAMP, FAILED = 0, 1, 2
 INCIDENT_NONE, INCIDENT_STOPPED, INCIDENT_SLOW = 0, 1, 2
 
 REASON_SPEED, REASON_MANDATORY, REASON_DOWNSTREAM = 0, 1, 2
-"""Lane-change reasons: the largest weighted term of the incentive."""
+"""Lane-change reasons: which weighted term of the incentive dominates."""
 REASONS = ("speed", "mandatory", "downstream")
 
 RUN_DTYPE = np.dtype([

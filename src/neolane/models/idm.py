@@ -1,5 +1,7 @@
 """Intelligent Driver Model (Treiber, Hennecke, Helbing 2000), noise-free part."""
 
+import math
+
 from numba import njit
 
 GAP_MIN = 0.01
@@ -16,14 +18,14 @@ def free_term(v, v0, delta):
     return r ** delta
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def idm_accel(gap, v, v_lead, v0, T, a, b, delta, s0):
     """IDM acceleration [m/s2] behind a leader.
 
     gap: bumper-to-bumper distance to the leader [m]; v, v_lead: own and leader speed
     [m/s]; v0 [m/s], T [s], a, b [m/s2], delta [-], s0 [m] as in the paper's table.
     """
-    s_star = v * T + v * (v - v_lead) / (2.0 * (a * b) ** 0.5)
+    s_star = v * T + v * (v - v_lead) / (2.0 * math.sqrt(a * b))
     if s_star < 0.0:
         s_star = 0.0
     s_star += s0

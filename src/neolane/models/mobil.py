@@ -11,7 +11,7 @@ from numba import njit
 from neolane.models.idm import idm_accel
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def current_lane_terms(x, v, xl, vl, xf, vf, length, v0, T, a, b, delta, s0):
     """Terms of the current lane: (a_c, a~_o - a_o).
 
@@ -25,7 +25,7 @@ def current_lane_terms(x, v, xl, vl, xf, vf, length, v0, T, a, b, delta, s0):
     return a_c, a_o_new - a_o
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def target_lane_terms(x, v, xl, vl, xf, vf, length, b_safe, v0, T, a, b, delta, s0):
     """Terms of a target lane with leader (xl, vl) and follower (xf, vf).
 
