@@ -104,3 +104,11 @@ def test_help_states_units_and_defaults(capsys):
     text = capsys.readouterr().out
     for needle in ("[veh/h/lane]", "(default: 1200)", "[m]", "[m/s]", "[s]"):
         assert needle in text
+
+
+def test_importing_the_package_and_cli_loads_no_heavy_dependency():
+    code = ("import sys, neolane, neolane.cli; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'numba', 'numpy', 'matplotlib', 'pyarrow', 'tqdm'}))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.stdout.strip() == "[]"

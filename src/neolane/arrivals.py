@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from neolane.engine.layout import CAV, HUMAN, MAIN, RAMP
+from neolane.codes import CAV, HUMAN, MAIN, RAMP
 from neolane.params import RunSpec
 
 

@@ -86,7 +86,7 @@ def idm(gap: float, v: float, v_lead: float, p: IDMParams, v0: float | None = No
     free = (r * r) * (r * r) if p.delta == 4.0 else r ** p.delta
     if gap == math.inf:
         return p.a * (1.0 - free)
-    dynamic = v * p.T + v * (v - v_lead) / (2.0 * (p.a * p.b) ** 0.5)
+    dynamic = v * p.T + v * (v - v_lead) / (2.0 * math.sqrt(p.a * p.b))
     s_star = max(0.0, dynamic) + p.s0
     s = max(gap, GAP_MIN)
     q = s_star / s
@@ -125,15 +125,13 @@ def sort_lane(lane: list[Vehicle]) -> None:
     lane.sort(key=lambda veh: -veh.x)
 
 
-def leader_follower(lane: list[Vehicle], x: float, ego: Vehicle | None = None):
-    """(leader, follower) of position x [m] in a lane (sorted front to back), ignoring
-    ``ego``: the leader is the nearest vehicle with position > x, the follower the nearest
-    with position <= x; None where there is none."""
+def leader_follower(lane: list[Vehicle], x: float):
+    """(leader, follower) of position x [m] in a lane (sorted front to back) that the ego
+    is not in: the leader is the nearest vehicle with position > x, the follower the
+    nearest with position <= x; None where there is none."""
     leader = None
     follower = None
     for veh in lane:
-        if veh is ego:
-            continue
         if veh.x > x:
             leader = veh
         else:

@@ -6,18 +6,13 @@ class and run. Metric columns: per-class accumulators written by the kernel.
 
 import numpy as np
 
-HUMAN, CAV, INCIDENT = 0, 1, 2
-"""Driver classes (``class`` column of trajectories)."""
-N_CLASSES = 3
-
-MAIN, RAMP, FAILED = 0, 1, 2
-"""Routes: through traffic, routed to the off-ramp, routed but failed (now through)."""
+from neolane.codes import (  # noqa: F401  (re-exported for the engine's callers)
+    CAV, FAILED, HUMAN, INCIDENT, MAIN, N_CLASSES, RAMP, REASON_DOWNSTREAM, REASON_MANDATORY,
+    REASON_SPEED, REASONS,
+)
 
 INCIDENT_NONE, INCIDENT_STOPPED, INCIDENT_SLOW = 0, 1, 2
 
-REASON_SPEED, REASON_MANDATORY, REASON_DOWNSTREAM = 0, 1, 2
-"""Lane-change reasons: which weighted term of the incentive dominates."""
-REASONS = ("speed", "mandatory", "downstream")
 
 RUN_DTYPE = np.dtype([
     ("length", "f8"), ("n_lanes", "i8"), ("ramp_pos", "f8"), ("has_ramp", "i8"),

@@ -18,7 +18,7 @@ import math
 
 from numba import njit
 
-from neolane.engine.layout import REASON_DOWNSTREAM, REASON_MANDATORY, REASON_SPEED
+from neolane.codes import REASON_DOWNSTREAM, REASON_MANDATORY, REASON_SPEED
 from neolane.models.mobil import target_lane_terms
 from neolane.models.neo import (
     anneal_factor, downstream_gain, intersection_point, mandatory_gain, mandatory_headway,

@@ -1,0 +1,84 @@
+"""Engine throughput on the paper's discretionary scenario (stopped incident, 1200 veh/h/lane,
+1200 s), in vehicle-steps per second, with the ratio to the plain-Python reference stepper
+measured in the same run on the same scenario.
+
+    python -m benchmarks.engine_throughput [--quick]
+
+A vehicle-step is one vehicle advanced by one time step (lane-change decision included).
+JIT compilation is excluded (a warm-up call runs first); batches run in parallel over runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import platform
+import time
+
+import numba
+import numpy as np
+
+from neolane import engine, scenarios
+from neolane.drivers import MODELS
+from neolane.engine import layout as L
+from neolane.params import Demand, SimParams
+
+
+def vehicle_steps(raw: np.ndarray) -> float:
+    """Total vehicle-steps of a batch (incident vehicle excluded)."""
+    return float(raw[:, L.VEH_STEPS].sum() + raw[:, L.N_PER_CLASS + L.VEH_STEPS].sum())
+
+
+def engine_rate(spec, batch: int, threads: int, repeat: int) -> tuple[float, float]:
+    """(vehicle-steps/s, seconds per run) of the best of ``repeat`` batches."""
+    numba.set_num_threads(threads)
+    engine.simulate([spec], [0])  # compile / load the cache
+    best = np.inf
+    for r in range(repeat):
+        t0 = time.perf_counter()
+        raw = engine.simulate([spec] * batch, list(range(r * batch, (r + 1) * batch)))
+        best = min(best, time.perf_counter() - t0)
+    return vehicle_steps(raw) / best, best / batch
+
+
+def reference_rate(spec, horizon: float) -> float:
+    """Vehicle-steps/s of the plain-Python reference stepper over a shorter horizon."""
+    from neolane.reference import run_reference
+
+    short = spec.replace(sim=SimParams(dt=spec.sim.dt, horizon=horizon))
+    t0 = time.perf_counter()
+    rec = run_reference(short, seed=0, record_every=10 ** 9)
+    return vehicle_steps(rec.metrics[None, :]) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="batch sizes 1 and 16 only")
+    args = parser.parse_args()
+    cores = numba.config.NUMBA_NUM_THREADS
+    base = scenarios.discretionary("stopped", inflow=1200.0)
+    cases = {
+        "human-only": base,
+        "NEO 20%": base.replace(demand=dataclasses.replace(base.demand, penetration=0.2),
+                                cav=MODELS["neo"]),
+    }
+    batches = (1, 16) if args.quick else (1, 16, 256)
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
+          f"numba {numba.__version__}, numpy {np.__version__}")
+    print("scenario: discretionary, stopped incident, 1200 veh/h/lane, 1200 s, dt 0.25 s")
+    ref = {name: reference_rate(spec, horizon=120.0) for name, spec in cases.items()}
+    print(f"\n{'case':<11} {'batch':>5} {'threads':>7} {'veh-steps/s':>12} {'per core':>10} "
+          f"{'s/run':>8} {'x reference':>12}")
+    for name, spec in cases.items():
+        for batch in batches:
+            for threads in sorted({1, cores}):
+                rate, per_run = engine_rate(spec, batch, threads, repeat=3 if batch < 64 else 1)
+                print(f"{name:<11} {batch:>5} {threads:>7} {rate:>12.3e} {rate / threads:>10.3e} "
+                      f"{per_run:>8.3f} {rate / ref[name]:>12.0f}")
+    print("\nreference stepper (plain Python, first 120 s): "
+          + ", ".join(f"{k} {v:.3e} veh-steps/s" for k, v in ref.items()))
+
+
+if __name__ == "__main__":
+    main()
