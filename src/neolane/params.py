@@ -107,6 +107,8 @@ class LaneChangeParams:
     after a change before the next one [s]. anneal_distance: routed vehicles scale
     lambda_s linearly from 1 at ramp_pos - anneal_distance to 0 at ramp_pos [m].
     x_safe: safe lane-changing distance between mandatory virtual vehicles [m].
+    ego_check: also require the changer's own acceleration after the change to be
+    >= -b_safe (off: MOBIL's criterion, the new follower only).
     """
 
     threshold: float = 0.1
@@ -114,6 +116,7 @@ class LaneChangeParams:
     cooldown: float = 3.0
     anneal_distance: float = 1000.0
     x_safe: float = 100.0
+    ego_check: bool = False
 
     def __post_init__(self) -> None:
         _check("lc.threshold", self.threshold, 0.0, 10.0)
@@ -121,6 +124,8 @@ class LaneChangeParams:
         _check("lc.cooldown", self.cooldown, 0.0, 600.0)
         _check("lc.anneal_distance", self.anneal_distance, 0.0, 1e6)
         _check("lc.x_safe", self.x_safe, 0.0, 1e4)
+        if not isinstance(self.ego_check, bool):
+            raise ParamError(f"lc.ego_check: must be true or false, got {self.ego_check!r}")
 
 
 @dataclass(frozen=True)

@@ -180,14 +180,14 @@ def new_follower_accels(ego: Vehicle, leader: Vehicle | None, follower: Vehicle 
 
 
 def change_is_safe(ego: Vehicle, leader: Vehicle | None, follower: Vehicle | None,
-                   p: IDMParams, b_safe: float) -> bool:
+                   p: IDMParams, b_safe: float, ego_check: bool) -> bool:
     """MOBIL safety of cutting in between ``leader`` and ``follower``: both new gaps > 0 m,
-    ã_n >= -b_safe and ã_c >= -b_safe (b_safe [m/s2] a magnitude)."""
+    ã_n >= -b_safe and, with ``ego_check``, ã_c >= -b_safe (b_safe [m/s2] a magnitude)."""
     if gap_between(leader, ego.x, p.length) <= 0.0:
         return False
     if follower is not None and gap_between(ego, follower.x, p.length) <= 0.0:
         return False
-    if ego_accel(ego, leader, p) < -b_safe:
+    if ego_check and ego_accel(ego, leader, p) < -b_safe:
         return False
     nf = new_follower_accels(ego, leader, follower, p)
     if nf is not None and nf[1] < -b_safe:
@@ -315,7 +315,7 @@ def incentive(spec: RunSpec, ego: Vehicle, target: int, cur_leader, cur_follower
     + lambda_d g_downstream; reason: which weighted term dominates.
     """
     p, lc = spec.idm, spec.lc
-    if not change_is_safe(ego, new_leader, new_follower, p, lc.b_safe):
+    if not change_is_safe(ego, new_leader, new_follower, p, lc.b_safe, lc.ego_check):
         return None
     w = weights_of(spec, ego)
     g_ego = ego_accel(ego, new_leader, p) - ego_accel(ego, cur_leader, p)
@@ -329,7 +329,8 @@ def incentive(spec: RunSpec, ego: Vehicle, target: int, cur_leader, cur_follower
         lambda_s = lambda_s * anneal(ego.x, ramp, lc.anneal_distance)
         h_old = mandatory_headway(ego.x, ego.lane, ramp, lc.x_safe)
         h_new = mandatory_headway(ego.x, target, ramp, lc.x_safe)
-        if w.realign and bc.valid and ego.x < bc.x_tail and bc.x_head < ramp:
+        behind_queue = ego.x < bc.x_tail or (ego.lane == 0 and ego.x < bc.x_head)
+        if w.realign and bc.valid and behind_queue and bc.x_head < ramp:
             inc_lane = spec.incident.lane
             side = inc_lane + 1 if inc_lane + 1 < spec.road.n_lanes else inc_lane - 1
             x_int = overtaking_point(ego.x, bc.x_head, bc.v_avg[inc_lane], bc.v_avg[side])
@@ -470,7 +471,8 @@ class _Run:
         for veh, d in wanted:
             origin, target = veh.lane, veh.lane + d
             new_leader, new_follower = leader_follower(self.lanes[target], veh.x)
-            if not change_is_safe(veh, new_leader, new_follower, p, spec.lc.b_safe):
+            if not change_is_safe(veh, new_leader, new_follower, p, spec.lc.b_safe,
+                                  spec.lc.ego_check):
                 continue
             cur_leader, cur_follower = own_leader_follower(self.lanes[origin], veh)
             _, reason = incentive(spec, veh, target, cur_leader, cur_follower, new_leader,

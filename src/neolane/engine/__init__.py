@@ -41,6 +41,7 @@ def pack_run(spec: RunSpec) -> np.ndarray:
     r["noise"] = idm.accel_noise
     r["threshold"] = lc.threshold
     r["b_safe"] = lc.b_safe
+    r["b_safe_ego"] = lc.b_safe if lc.ego_check else np.inf
     r["cooldown"] = lc.cooldown
     r["anneal"] = lc.anneal_distance
     r["x_safe"] = lc.x_safe
@@ -89,7 +90,7 @@ def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> 
 
     chunk = 2 * numba.get_num_threads()
     parts = []
-    with tqdm(total=len(specs), unit="run", desc="simulating") as bar:
+    with tqdm(total=len(specs), unit="run", desc="simulating", delay=2.0) as bar:
         for start in range(0, len(specs), chunk):
             parts.append(_simulate_batch(specs[start:start + chunk], seeds[start:start + chunk]))
             bar.update(len(parts[-1]))

@@ -115,7 +115,7 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
     bc = np.zeros(BC_SPEEDS + nl)
     sqrt_dt = math.sqrt(dt)
     idm = (p.v0, p.T, p.a, p.b, p.delta, p.s0)
-    road = (L, p.b_safe, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
+    road = (L, p.b_safe, p.b_safe_ego, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
     weights = np.zeros((cp.shape[0], 5))
     for c in range(cp.shape[0]):
         weights[c, 0] = cp[c].ls
@@ -216,8 +216,8 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
                     lead2 = order[tl, pt - 1]
                     fol2 = order[tl, pt]
                     _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2],
-                                                   v[fol2], L, p.b_safe, p.v0, p.T, p.a, p.b,
-                                                   p.delta, p.s0)
+                                                   v[fol2], L, p.b_safe, p.b_safe_ego, p.v0,
+                                                   p.T, p.a, p.b, p.delta, p.s0)
                     if not safe:
                         continue
                     k = first_not_ahead(order, cnt, ln, x, xi)

@@ -7,7 +7,7 @@ scalars, so that the engine and any other backend call the same compiled code.
 
 Tuples (all floats):
 - idm = (v0, T, a, b, delta, s0), the paper's IDM table;
-- road = (veh_len, b_safe, ramp_pos, anneal_distance, x_safe, target_lane);
+- road = (veh_len, b_safe, b_safe_ego, ramp_pos, anneal_distance, x_safe, target_lane);
 - weights = (lambda_s, lambda_p, lambda_d, lambda_m, realign);
 - bc = (valid, x_head, x_tail, v_avg_old, v_avg_new, v_avg_incident, v_avg_adjacent): the
   broadcast, with the average speeds of the current lane, the target lane, the incident
@@ -33,10 +33,10 @@ def lane_change_incentive(x, v, lane, target, a_c, d_old, xl, vl, xf, vf, routed
     (xf, vf): leader and follower in the target lane (+inf / -inf when missing); routed:
     heading for the off-ramp."""
     v0, T, a, b, delta, s0 = idm
-    veh_len, b_safe, ramp_pos, anneal, x_safe, target_lane = road
+    veh_len, b_safe, b_safe_ego, ramp_pos, anneal, x_safe, target_lane = road
     ls, lp, ld, lm, realign = weights
     valid, x_head, x_tail, v_old, v_new, v_inc, v_adj = bc
-    a_c_new, d_new, safe = target_lane_terms(x, v, xl, vl, xf, vf, veh_len, b_safe,
+    a_c_new, d_new, safe = target_lane_terms(x, v, xl, vl, xf, vf, veh_len, b_safe, b_safe_ego,
                                              v0, T, a, b, delta, s0)
     if not safe:
         return -math.inf, False, REASON_SPEED
@@ -45,7 +45,8 @@ def lane_change_incentive(x, v, lane, target, a_c, d_old, xl, vl, xf, vf, routed
         ls *= anneal_factor(x, ramp_pos, anneal)
         h_old = mandatory_headway(x, lane, target_lane, ramp_pos, x_safe)
         h_new = mandatory_headway(x, target, target_lane, ramp_pos, x_safe)
-        if realign != 0.0 and valid != 0.0 and x < x_tail and x_head < ramp_pos:
+        behind_queue = x < x_tail or (lane == target_lane and x < x_head)
+        if realign != 0.0 and valid != 0.0 and behind_queue and x_head < ramp_pos:
             x_int = intersection_point(x, x_head, v_inc, v_adj)
             h_old = realigned_headway(h_old, ramp_pos, x_tail, x_int, x_safe, ramp_pos)
             h_new = realigned_headway(h_new, ramp_pos, x_tail, x_int, x_safe, ramp_pos)

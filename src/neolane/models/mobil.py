@@ -26,17 +26,20 @@ def current_lane_terms(x, v, xl, vl, xf, vf, length, v0, T, a, b, delta, s0):
 
 
 @njit(cache=True, inline="always")
-def target_lane_terms(x, v, xl, vl, xf, vf, length, b_safe, v0, T, a, b, delta, s0):
+def target_lane_terms(x, v, xl, vl, xf, vf, length, b_safe, b_safe_ego, v0, T, a, b, delta,
+                      s0):
     """Terms of a target lane with leader (xl, vl) and follower (xf, vf).
 
-    Returns (a~_c, a~_n - a_n, safe). safe: no overlap with either new neighbour, and
-    both the new follower's and the ego's own accelerations after the change are
-    >= -b_safe (b_safe > 0 is a magnitude).
+    Returns (a~_c, a~_n - a_n, safe). safe: no overlap with either new neighbour, the new
+    follower's acceleration after the change a~_n >= -b_safe (MOBIL's criterion), and the
+    ego's own a~_c >= -b_safe_ego (pass +inf to leave the ego unchecked, as MOBIL does).
+    b_safe, b_safe_ego [m/s2] are magnitudes.
     """
     gap_front = xl - length - x
     gap_back = x - length - xf
     a_c_new = idm_accel(gap_front, v, vl, v0, T, a, b, delta, s0)
     a_n = idm_accel(xl - length - xf, vf, vl, v0, T, a, b, delta, s0)
     a_n_new = idm_accel(gap_back, vf, v, v0, T, a, b, delta, s0)
-    safe = gap_front > 0.0 and gap_back > 0.0 and a_n_new >= -b_safe and a_c_new >= -b_safe
+    safe = (gap_front > 0.0 and gap_back > 0.0 and a_n_new >= -b_safe
+            and a_c_new >= -b_safe_ego)
     return a_c_new, a_n_new - a_n, safe
