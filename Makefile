@@ -14,13 +14,15 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/activate
 	touch $@
 
 $(VENV)/.installed-dev: pyproject.toml | $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,sumo,cluster]"
 	touch $(VENV)/.installed $@
 
 demo: $(VENV)/.installed
 	$(BIN)/neolane run discretionary --incident stopped --inflow 1200 --seeds 10 \
 		--trajectories out/demo_fcd.csv --plot out/demo_time_space.png
-	@echo "demo outputs: out/demo_time_space.png, out/demo_fcd.csv, out/demo_fcd_lanechanges.csv"
+	$(BIN)/neolane reproduce --runs 3 --out out/reproduction
+	@echo "demo outputs: out/reproduction/report.md and its figures (fig1..fig4 .png/.svg),"
+	@echo "  out/demo_time_space.png, out/demo_fcd.csv, out/demo_fcd_lanechanges.csv"
 
 test: $(VENV)/.installed-dev
 	$(BIN)/python -m pytest

@@ -1,4 +1,4 @@
-"""Command line: ``neolane run SCENARIO [options]``.
+"""Command line: ``neolane run | reproduce | sweep | results``.
 
 Bad input (unknown scenario or field, a value out of range) prints one line naming the
 field and what is allowed, and exits with code 2.
@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from neolane import config, scenarios
 from neolane.params import ParamError
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -49,12 +51,52 @@ def _add_run_parser(sub) -> None:
                         f"(sections: {', '.join(config.SECTIONS)})")
 
 
+def _add_execution_options(p) -> None:
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="local threads (default: all cores)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run on a Ray cluster instead: 'auto', 'host:port', or 'local' for a "
+                        "fresh local Ray instance (needs pip install 'neolane[cluster]')")
+
+
+def _add_experiment_parsers(sub) -> None:
+    from neolane.experiments.paper import EXPERIMENTS
+
+    p = sub.add_parser("reproduce", help="run the paper's four experiments, write figures, "
+                       "tables and report.md",
+                       description="Run the paper's experiments (grids of docs/reproduction.md) "
+                                   "into a resumable DuckDB store, then write the figures (PNG, "
+                                   "SVG), runs.csv and report.md. Rerunning continues where an "
+                                   "interrupted run stopped.")
+    p.add_argument("--runs", type=int, default=100, help="runs (seeds) per point (default: 100)")
+    p.add_argument("--out", default="results", help="output folder (default: results/)")
+    p.add_argument("--experiments", default=",".join(EXPERIMENTS),
+                   help=f"comma-separated subset of {', '.join(EXPERIMENTS)} (default: all)")
+    p.add_argument("--horizon", type=float, default=None,
+                   help="override the simulated time of every run [s] (default: the paper's "
+                        "1200 s; for quick looks only)")
+    _add_execution_options(p)
+    p = sub.add_parser("sweep", help="run a user-defined grid from a TOML file",
+                       description="Run the factorial grid of a sweep file (name, runs, seed, "
+                                   "[base] run settings, [grid] lists of values) into "
+                                   "OUT/NAME.duckdb; finished runs are skipped.")
+    p.add_argument("config", metavar="CONFIG.toml")
+    p.add_argument("--out", default="results", help="output folder (default: results/)")
+    _add_execution_options(p)
+    p = sub.add_parser("results", help="work with a result store")
+    rsub = p.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    e = rsub.add_parser("export", help="write a store's rows to CSV or Parquet")
+    e.add_argument("store", metavar="STORE.duckdb")
+    e.add_argument("--out", required=True, metavar="FILE", help="FILE.csv or FILE.parquet")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``neolane`` argument parser."""
     parser = _Parser(prog="neolane", description="NEO lane-change control for CAVs on a "
                      "fast batched highway microsimulator.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_run_parser(sub)
+    _add_experiment_parsers(sub)
     return parser
 
 
@@ -163,14 +205,96 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _execute(runs, store_path: Path, args) -> int:
+    from neolane.experiments.executor import Interrupted, execute
+    from neolane.experiments.store import Store
+
+    with Store(store_path) as store:
+        try:
+            n = execute(runs, store, jobs=args.jobs, ray_address=args.ray,
+                        progress=sys.stderr.isatty() or bool(os.environ.get("NEOLANE_PROGRESS")))
+        except Interrupted as e:
+            print(f"neolane: {e}; rerun the same command to continue", file=sys.stderr)
+            raise SystemExit(EXIT_INTERRUPTED) from None
+    return n
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """``neolane reproduce``: the paper's experiments, figures and report."""
+    import time
+
+    from neolane.experiments import paper
+    from neolane.experiments.figures import FIGURES
+    from neolane.experiments.report import write
+    from neolane.experiments.store import Store
+
+    if args.runs < 1:
+        raise ParamError(f"runs: must be an integer >= 1, got {args.runs}")
+    chosen = [e.strip() for e in args.experiments.split(",") if e.strip()]
+    for e in chosen:
+        if e not in paper.EXPERIMENTS:
+            raise ParamError(f"experiments: must be among {', '.join(paper.EXPERIMENTS)}, got {e!r}")
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    runs = paper.runs(chosen, args.runs, args.horizon)
+    store_path = out / "results.duckdb"
+    n = _execute(runs, store_path, args)
+    keys = {r.key for r in runs}
+    with Store(store_path) as store:
+        table = store.table()
+        store.export(out / "runs.csv")
+    mask = [k in keys for k in table["key"]]
+    table = {c: [v for v, m in zip(vals, mask) if m] for c, vals in table.items()}
+    res = paper.Results(table)
+    figures = {name: FIGURES[name](res, out) for name in chosen}
+    report = write(out, res, figures, args.runs, time.perf_counter() - t0)
+    print(f"{len(runs)} runs ({n} simulated now, {len(runs) - n} already stored) in "
+          f"{time.perf_counter() - t0:.0f} s")
+    print(f"report: {report}\nfigures: " + ", ".join(
+        str(p) for paths, _ in figures.values() for p in paths if p.suffix == ".png"))
+    print(f"per-run table: {out / 'runs.csv'}; store: {store_path}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``neolane sweep CONFIG.toml``: a user-defined grid."""
+    from neolane.experiments.grid import load_sweep
+    from neolane.experiments.store import Store
+
+    name, runs = load_sweep(args.config)
+    store_path = Path(args.out) / f"{name}.duckdb"
+    n = _execute(runs, store_path, args)
+    with Store(store_path) as store:
+        csv = store.export(Path(args.out) / f"{name}.csv")
+    print(f"{len(runs)} runs ({n} simulated now); store: {store_path}; table: {csv}")
+    return 0
+
+
+def cmd_results(args: argparse.Namespace) -> int:
+    """``neolane results export STORE --out FILE``."""
+    from neolane.experiments.store import Store
+
+    if not Path(args.store).exists():
+        raise ParamError(f"store: file not found: {args.store}")
+    with Store(args.store) as store:
+        path = store.export(args.out)
+        print(f"wrote {store.count()} runs to {path}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``neolane`` console script."""
+    commands = {"run": cmd_run, "reproduce": cmd_reproduce, "sweep": cmd_sweep,
+                "results": cmd_results}
     try:
         args = build_parser().parse_args(argv)
-        return {"run": cmd_run}[args.command](args)
+        return commands[args.command](args)
     except ParamError as e:
         print(f"neolane: error: {e}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("neolane: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

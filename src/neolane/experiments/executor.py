@@ -1,0 +1,118 @@
+"""Running the pending runs of a sweep: in batches through the compiled engine on local
+cores, or as Ray tasks on a cluster; each finished batch is committed to the store."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from neolane import __version__
+from neolane.experiments.grid import Run
+from neolane.experiments.store import Store, row
+from neolane.params import ParamError
+
+ENGINE = "neolane-numba"
+
+
+class Interrupted(Exception):
+    """A sweep stopped by Ctrl-C after committing ``done`` runs."""
+
+    def __init__(self, done: int, pending: int):
+        super().__init__(f"interrupted: {done} runs committed, {pending} not run")
+        self.done = done
+        self.pending = pending
+
+
+def simulate_batch(specs: list, seeds: list[int]) -> tuple[np.ndarray, float]:
+    """Raw engine metrics of a batch and its wall time [s] (also the Ray task body)."""
+    from neolane import engine
+
+    t0 = time.perf_counter()
+    raw = engine.simulate(specs, seeds)
+    return raw, time.perf_counter() - t0
+
+
+def _rows(batch: list[Run], raw: np.ndarray, wall: float) -> list[dict]:
+    from neolane.metrics import run_metrics
+
+    per_run = wall / len(batch)
+    return [row(r, run_metrics(raw_row, r.spec.road.n_lanes), __version__, ENGINE, per_run)
+            for r, raw_row in zip(batch, raw)]
+
+
+def _batches(pending: list[Run], size: int) -> list[list[Run]]:
+    # runs of one scenario/incident/horizon cost about the same: keep them together
+    pending = sorted(pending, key=lambda r: (r.settings["scenario"], r.spec.incident.kind,
+                                             r.spec.sim.horizon, r.key))
+    return [pending[i:i + size] for i in range(0, len(pending), size)]
+
+
+def execute(runs: list[Run], store: Store, jobs: int | None = None, ray_address: str | None = None,
+            progress: bool = True, batch_size: int | None = None) -> int:
+    """Simulate the runs not yet in ``store``; returns how many were run now.
+
+    jobs: local threads (default: all cores). ray_address: a Ray cluster ('auto' or
+    'host:port', or 'local' for a fresh local instance) instead of local threads.
+    Raises Interrupted on Ctrl-C; every batch finished before it is kept.
+    """
+    from tqdm import tqdm
+
+    done = store.keys()
+    pending = [r for r in runs if r.key not in done]
+    if not pending:
+        return 0
+    import numba
+
+    if jobs is not None:
+        if jobs < 1 or jobs > numba.config.NUMBA_NUM_THREADS:
+            raise ParamError(f"jobs: must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {jobs}")
+        numba.set_num_threads(jobs)
+    threads = numba.get_num_threads()
+    size = batch_size or 8 * threads
+    batches = _batches(pending, size)
+    bar = tqdm(total=len(runs), initial=len(runs) - len(pending), unit="run",
+               desc="runs", disable=not progress, smoothing=0.1)
+    finished = 0
+    try:
+        if ray_address is None:
+            for batch in batches:
+                raw, wall = simulate_batch([r.spec for r in batch], [r.seed for r in batch])
+                store.insert(_rows(batch, raw, wall))
+                finished += len(batch)
+                bar.update(len(batch))
+        else:
+            finished = _execute_ray(batches, store, ray_address, bar)
+    except KeyboardInterrupt:
+        raise Interrupted(finished, len(pending) - finished) from None
+    finally:
+        bar.close()
+    return finished
+
+
+def _execute_ray(batches: list[list[Run]], store: Store, address: str, bar) -> int:
+    try:
+        import ray
+    except ImportError:
+        raise ParamError("ray: needs the cluster extra: pip install 'neolane[cluster]'") from None
+    if not ray.is_initialized():
+        if address == "local":
+            ray.init(include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    task = ray.remote(simulate_batch)
+    futures = {task.remote([r.spec for r in b], [r.seed for r in b]): b for b in batches}
+    finished = 0
+    try:
+        while futures:
+            ready, _ = ray.wait(list(futures), num_returns=1)
+            batch = futures.pop(ready[0])
+            raw, wall = ray.get(ready[0])
+            store.insert(_rows(batch, raw, wall))
+            finished += len(batch)
+            bar.update(len(batch))
+    except KeyboardInterrupt:
+        for f in futures:
+            ray.cancel(f, force=True)
+        raise
+    return finished

@@ -1,0 +1,193 @@
+"""The paper's four figures from stored results: every point with its 95% interval.
+
+Each function returns the numbers it plotted as table rows (for the report)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from neolane.experiments import paper
+from neolane.experiments.paper import (
+    BASELINE, BASE_PENETRATION, CAV_MODELS, INCIDENTS, INFLOWS, MANDATORY_NEO, PENETRATIONS,
+    SIGMA_V, SIGMA_X, Results,
+)
+
+COLORS = {"Altruistic MOBIL": "tab:blue", "NEO (λp = 0)": "tab:green",
+          "NEO (λp = 1)": "tab:red", "human-only": "tab:gray"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _errorbar(ax, xs, stats, label, color, offset=0.0):
+    means = [s["mean"] for s in stats]
+    lo = [s["mean"] - s["low"] if s["n"] > 1 else 0.0 for s in stats]
+    hi = [s["high"] - s["mean"] if s["n"] > 1 else 0.0 for s in stats]
+    ax.errorbar([x + offset for x in xs], means, yerr=[lo, hi], marker="o", ms=4, capsize=3,
+                label=label, color=color)
+
+
+def _save(fig, out: Path, name: str) -> list[Path]:
+    paths = [out / f"{name}.png", out / f"{name}.svg"]
+    for p in paths:
+        fig.savefig(p, dpi=130, bbox_inches="tight")
+    _plt().close(fig)
+    return paths
+
+
+def _fmt(s: dict) -> str:
+    if s["n"] == 0:
+        return "-"
+    if s["n"] == 1:
+        return f"{s['mean']:.2f} (n=1)"
+    return f"{s['mean']:.2f} [{s['low']:.2f}, {s['high']:.2f}]"
+
+
+def model_parameters(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
+    """Figure 1: gain in average speed (all, CAVs) per inflow, per incident and model."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    table = [["incident", "inflow [veh/h/lane]", "model", "gain all [%]", "gain CAVs [%]"]]
+    for i, inc in enumerate(("slow", "stopped")):
+        for j, (metric, what) in enumerate((("avg_speed_all", "all vehicles"),
+                                            ("avg_speed_cav", "CAVs"))):
+            ax = axes[i, j]
+            for k, (name, model) in enumerate(CAV_MODELS.items()):
+                stats = [res.gains(model, metric, scenario="discretionary", incident=inc,
+                                   inflow=q, penetration=BASE_PENETRATION) for q in INFLOWS]
+                _errorbar(ax, INFLOWS, stats, name, COLORS[name], offset=(k - 1) * 15)
+            ax.axhline(0.0, color="k", lw=0.8)
+            ax.set_title(f"{inc} incident: {what}")
+            ax.set_ylabel("avg. speed gain over human-only [%]")
+            if i == 1:
+                ax.set_xlabel("inflow [veh/h/lane]")
+        for q in INFLOWS:
+            for name, model in CAV_MODELS.items():
+                kw = dict(scenario="discretionary", incident=inc, inflow=q,
+                          penetration=BASE_PENETRATION)
+                table.append([inc, f"{q:g}", name, _fmt(res.gains(model, "avg_speed_all", **kw)),
+                              _fmt(res.gains(model, "avg_speed_cav", **kw))])
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"Effect of the model parameters (discretionary, {BASE_PENETRATION:.0%} CAVs; "
+                 "mean and 95% CI over runs)")
+    return _save(fig, out, "fig1_model_parameters"), table
+
+
+def penetration(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
+    """Figure 2: gains vs penetration, averaged over inflows and both incidents."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    table = [["penetration", "model", "gain all [%]", "gain CAVs [%]"]]
+    for j, (metric, what) in enumerate((("avg_speed_all", "all vehicles"),
+                                        ("avg_speed_cav", "CAVs"))):
+        for k, (name, model) in enumerate(CAV_MODELS.items()):
+            stats = [res.gains(model, metric, scenario="discretionary", penetration=p)
+                     for p in PENETRATIONS]
+            _errorbar(axes[j], PENETRATIONS, stats, name, COLORS[name], offset=(k - 1) * 0.008)
+        axes[j].axhline(0.0, color="k", lw=0.8)
+        axes[j].set_title(what)
+        axes[j].set_xlabel("CAV penetration rate [-]")
+        axes[j].set_ylabel("avg. speed gain over human-only [%]")
+    for p in PENETRATIONS:
+        for name, model in CAV_MODELS.items():
+            table.append([f"{p:g}", name,
+                          _fmt(res.gains(model, "avg_speed_all", scenario="discretionary",
+                                         penetration=p)),
+                          _fmt(res.gains(model, "avg_speed_cav", scenario="discretionary",
+                                         penetration=p))])
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Effect of the penetration rate (discretionary; averaged over inflows and "
+                 "incidents; 95% CI)")
+    return _save(fig, out, "fig2_penetration"), table
+
+
+def mandatory(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
+    """Figure 3: average speed and off-ramp failure rate vs penetration."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    table = [["penetration", "model", "avg speed all [m/s]", "failure all", "failure humans",
+              "failure CAVs"]]
+    series = (("human-only", BASELINE, "avg_speed_all", "failure_rate_all", "tab:gray", "-"),
+              ("NEO: all", MANDATORY_NEO, "avg_speed_all", "failure_rate_all", "tab:red", "-"),
+              ("NEO: humans", MANDATORY_NEO, "avg_speed_human", "failure_rate_human",
+               "tab:orange", "--"),
+              ("NEO: CAVs", MANDATORY_NEO, "avg_speed_cav", "failure_rate_cav", "tab:purple",
+               ":"))
+    for k, (label, model, speed, fail, color, _) in enumerate(series):
+        for ax, metric in ((axes[0], speed), (axes[1], fail)):
+            stats = [res.level(model, metric, scenario="mandatory", penetration=p)
+                     for p in PENETRATIONS]
+            _errorbar(ax, PENETRATIONS, stats, label, color, offset=(k - 1.5) * 0.006)
+    axes[0].set_ylabel("average speed [m/s]")
+    axes[1].set_ylabel("off-ramp failure rate [-]")
+    for ax in axes:
+        ax.set_xlabel("CAV penetration rate [-]")
+        ax.legend(fontsize=8)
+    axes[0].set_title("average speed")
+    axes[1].set_title("off-ramp failure rate")
+    fig.suptitle("Mandatory overtaking (averaged over inflows; 95% CI)")
+    for p in PENETRATIONS:
+        for label, model in (("human-only", BASELINE), ("NEO", MANDATORY_NEO)):
+            kw = dict(scenario="mandatory", penetration=p)
+            table.append([f"{p:g}", label, _fmt(res.level(model, "avg_speed_all", **kw)),
+                          _fmt(res.level(model, "failure_rate_all", **kw)),
+                          _fmt(res.level(model, "failure_rate_human", **kw)),
+                          _fmt(res.level(model, "failure_rate_cav", **kw))])
+    return _save(fig, out, "fig3_mandatory"), table
+
+
+def detection(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
+    """Figure 4: discretionary gains and mandatory metrics vs detection noise."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    neo = CAV_MODELS["NEO (λp = 1)"]
+    combos = [(sx, sv) for sx in SIGMA_X for sv in SIGMA_V]
+    xs = list(range(len(combos)))
+    labels = [f"{sx:g} m\n{sv:g} m/s" for sx, sv in combos]
+    table = [["sigma_x [m]", "sigma_v [m/s]", "disc. gain all [%]", "disc. gain CAVs [%]",
+              "mand. avg speed [m/s]", "mand. failure CAVs", "mand. failure humans"]]
+    for metric, name, color in (("avg_speed_all", "all vehicles", "tab:red"),
+                                ("avg_speed_cav", "CAVs", "tab:purple")):
+        stats = [res.gains(neo, metric, scenario="discretionary", penetration=BASE_PENETRATION,
+                           sigma_x=sx, sigma_v=sv) for sx, sv in combos]
+        _errorbar(axes[0], xs, stats, name, color)
+    axes[0].axhline(0.0, color="k", lw=0.8)
+    axes[0].set_ylabel("avg. speed gain over human-only [%]")
+    axes[0].set_title("discretionary, NEO (λp = 1)")
+    kw = dict(scenario="mandatory", penetration=BASE_PENETRATION)
+    _errorbar(axes[1], xs, [res.level(MANDATORY_NEO, "avg_speed_all", sigma_x=sx, sigma_v=sv,
+                                      **kw) for sx, sv in combos], "all vehicles", "tab:red")
+    axes[1].set_ylabel("average speed [m/s]")
+    axes[1].set_title("mandatory, NEO: average speed")
+    for metric, name, color in (("failure_rate_cav", "CAVs", "tab:purple"),
+                                ("failure_rate_human", "humans", "tab:orange")):
+        _errorbar(axes[2], xs, [res.level(MANDATORY_NEO, metric, sigma_x=sx, sigma_v=sv, **kw)
+                                for sx, sv in combos], name, color)
+    axes[2].set_ylabel("off-ramp failure rate [-]")
+    axes[2].set_title("mandatory, NEO: failure rate")
+    for ax in axes:
+        ax.set_xticks(xs, labels, fontsize=7)
+        ax.set_xlabel("detection noise σx, σv")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Effect of incident detection errors ({BASE_PENETRATION:.0%} CAVs; averaged "
+                 "over inflows (and incidents); 95% CI)")
+    for sx, sv in combos:
+        d = dict(scenario="discretionary", penetration=BASE_PENETRATION, sigma_x=sx, sigma_v=sv)
+        m = dict(kw, sigma_x=sx, sigma_v=sv)
+        table.append([f"{sx:g}", f"{sv:g}", _fmt(res.gains(neo, "avg_speed_all", **d)),
+                      _fmt(res.gains(neo, "avg_speed_cav", **d)),
+                      _fmt(res.level(MANDATORY_NEO, "avg_speed_all", **m)),
+                      _fmt(res.level(MANDATORY_NEO, "failure_rate_cav", **m)),
+                      _fmt(res.level(MANDATORY_NEO, "failure_rate_human", **m))])
+    return _save(fig, out, "fig4_detection"), table
+
+
+FIGURES = {"params": model_parameters, "penetration": penetration, "mandatory": mandatory,
+           "detection": detection}
+__all__ = ["FIGURES", "paper", "INCIDENTS"]

@@ -1,0 +1,135 @@
+"""The paper's four experiments ("Numerical Results") as sweeps, and the numbers behind
+each figure: paired gains over the human-only baseline with 95% confidence intervals.
+
+Baseline: every vehicle drives the human model (``model = "human"``) with the same seed,
+hence the same arrivals, lanes, routes and noise (common random numbers), and the same
+penetration, so the vehicles labelled CAV are the same vehicles in both runs. A gain is
+the paired difference 100 (v_model - v_baseline) / v_baseline [%] per seed; its interval
+is the t-interval over all pairs of the point (pooled over inflows / incidents where the
+paper averages over them). Pairing is valid because both runs of a pair share every random
+input; the runs diverge only through the models' different lane changes.
+"""
+
+from __future__ import annotations
+
+from neolane.experiments.grid import Run, make_run, unique
+from neolane.metrics import mean_ci
+
+INFLOWS = (800.0, 1000.0, 1200.0, 1400.0)
+PENETRATIONS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
+INCIDENTS = ("stopped", "slow")
+SIGMA_X = (0.0, 50.0, 250.0)
+SIGMA_V = (0.0, 1.0, 5.0)
+BASE_PENETRATION = 0.2
+CAV_MODELS = {
+    "Altruistic MOBIL": {"model": "altruistic-mobil", "lambda_p": 1.0},
+    "NEO (λp = 0)": {"model": "neo", "lambda_p": 0.0},
+    "NEO (λp = 1)": {"model": "neo", "lambda_p": 1.0},
+}
+BASELINE = {"model": "human", "lambda_p": 0.0}
+MANDATORY_NEO = {"model": "neo", "lambda_p": 0.0}
+EXPERIMENTS = ("params", "penetration", "mandatory", "detection")
+
+
+def _disc(incident, inflow, pen, model, sx=0.0, sv=0.0):
+    return {"scenario": "discretionary", "incident": incident, "inflow": inflow,
+            "penetration": pen, **model, "sigma_x": sx, "sigma_v": sv}
+
+
+def _mand(inflow, pen, model, sx=0.0, sv=0.0):
+    return {"scenario": "mandatory", "inflow": inflow, "penetration": pen, **model,
+            "sigma_x": sx, "sigma_v": sv}
+
+
+def points(experiment: str) -> list[dict]:
+    """Settings of every point of an experiment (baselines included)."""
+    out = []
+    if experiment == "params":
+        for inc in INCIDENTS:
+            for q in INFLOWS:
+                for m in (BASELINE, *CAV_MODELS.values()):
+                    out.append(_disc(inc, q, BASE_PENETRATION, m))
+    elif experiment == "penetration":
+        for inc in INCIDENTS:
+            for q in INFLOWS:
+                for p in PENETRATIONS:
+                    for m in (BASELINE, *CAV_MODELS.values()):
+                        out.append(_disc(inc, q, p, m))
+    elif experiment == "mandatory":
+        for q in INFLOWS:
+            for p in PENETRATIONS:
+                for m in (BASELINE, MANDATORY_NEO):
+                    out.append(_mand(q, p, m))
+    elif experiment == "detection":
+        neo = CAV_MODELS["NEO (λp = 1)"]
+        for sx in SIGMA_X:
+            for sv in SIGMA_V:
+                for q in INFLOWS:
+                    for inc in INCIDENTS:
+                        out.append(_disc(inc, q, BASE_PENETRATION, neo, sx, sv))
+                    out.append(_mand(q, BASE_PENETRATION, MANDATORY_NEO, sx, sv))
+        for q in INFLOWS:  # baselines: noise does not touch human drivers
+            for inc in INCIDENTS:
+                out.append(_disc(inc, q, BASE_PENETRATION, BASELINE))
+            out.append(_mand(q, BASE_PENETRATION, BASELINE))
+    else:
+        raise ValueError(f"experiment: must be one of {', '.join(EXPERIMENTS)}")
+    return out
+
+
+def runs(experiments=EXPERIMENTS, n_runs: int = 100, horizon: float | None = None) -> list[Run]:
+    """Every run of the given experiments, seeds 0..n_runs-1, without duplicates."""
+    out = []
+    for e in experiments:
+        for pt in points(e):
+            if horizon is not None:
+                pt = {**pt, "horizon": horizon}
+            out += [make_run(pt, seed) for seed in range(n_runs)]
+    return unique(out)
+
+
+# --- analysis -----------------------------------------------------------------------------
+
+def _rows(table: dict) -> list[dict]:
+    names = list(table)
+    return [dict(zip(names, vals)) for vals in zip(*(table[n] for n in names))]
+
+
+def _is(row, model):
+    return row["model"] == model["model"] and row["lambda_p"] == model.get("lambda_p", 0.0)
+
+
+class Results:
+    """The stored runs, indexed for the paired comparisons of the figures."""
+
+    def __init__(self, table: dict):
+        self.rows = _rows(table)
+        self.base = {}
+        for r in self.rows:
+            if _is(r, BASELINE):
+                self.base[(r["scenario"], r["incident"], r["inflow"], r["penetration"],
+                           r["seed"])] = r
+
+    def select(self, model, **where) -> list[dict]:
+        """Runs of a model matching ``where`` (noise-free unless sigma_x/sigma_v given)."""
+        where.setdefault("sigma_x", 0.0)
+        where.setdefault("sigma_v", 0.0)
+        return [r for r in self.rows if _is(r, model)
+                and all(r[k] == v for k, v in where.items())]
+
+    def gains(self, model, metric: str, **where) -> dict:
+        """Paired gain [%] of ``metric`` over the baseline: mean, low, high, n."""
+        values = []
+        for r in self.select(model, **where):
+            b = self.base.get((r["scenario"], r["incident"], r["inflow"], r["penetration"],
+                               r["seed"]))
+            if b is not None and r[metric] is not None and b[metric]:
+                values.append(100.0 * (r[metric] - b[metric]) / b[metric])
+        mean, low, high, n = mean_ci(values)
+        return {"mean": mean, "low": low, "high": high, "n": n}
+
+    def level(self, model, metric: str, **where) -> dict:
+        """Mean and 95% interval of a metric over the selected runs."""
+        vals = [r[metric] for r in self.select(model, **where) if r[metric] is not None]
+        mean, low, high, n = mean_ci(vals)
+        return {"mean": mean, "low": low, "high": high, "n": n}

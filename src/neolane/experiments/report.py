@@ -1,0 +1,140 @@
+"""``report.md``: each figure, the numbers behind it, and each of the paper's findings next
+to what our data shows (holds / does not hold / mixed). The verdict rules are stated in
+the report itself, and are fixed before any data is seen."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from neolane.experiments.paper import (
+    BASELINE, BASE_PENETRATION, CAV_MODELS, MANDATORY_NEO, PENETRATIONS, SIGMA_V, SIGMA_X,
+    Results,
+)
+
+ALT, NEO0, NEO1 = (CAV_MODELS[k] for k in CAV_MODELS)
+
+
+def _pos(s):
+    return s["n"] > 1 and s["low"] > 0
+
+
+def _neg(s):
+    return s["n"] > 1 and s["high"] < 0
+
+
+def _g(s):
+    return f"{s['mean']:+.2f}% [{s['low']:+.2f}, {s['high']:+.2f}]" if s["n"] > 1 else "n/a"
+
+
+def _verdict(ok: list[bool]) -> str:
+    if all(ok):
+        return "holds"
+    if not any(ok):
+        return "does not hold"
+    return "mixed"
+
+
+def findings(res: Results) -> list[tuple[str, str, str]]:
+    """(paper's finding, verdict, our numbers) for each finding."""
+    out = []
+    d = dict(scenario="discretionary", penetration=BASE_PENETRATION)
+    per_inc = {inc: {name: (res.gains(m, "avg_speed_all", incident=inc, **d),
+                            res.gains(m, "avg_speed_cav", incident=inc, **d))
+                     for name, m in (("alt", ALT), ("neo0", NEO0), ("neo1", NEO1))}
+               for inc in ("stopped", "slow")}
+
+    def nums(key):
+        return "; ".join(f"{inc}: all {_g(v[key][0])}, CAVs {_g(v[key][1])}"
+                         for inc, v in per_inc.items())
+
+    ok = [_pos(v["alt"][0]) for v in per_inc.values()] + \
+         [v["alt"][1]["mean"] < v["alt"][0]["mean"] for v in per_inc.values()]
+    out.append(("Altruistic MOBIL improves the total average speed but at the cost of the "
+                "CAVs (CAV gain below the total gain)", _verdict(ok), nums("alt")))
+    ok = []
+    for v in per_inc.values():
+        ok.append(abs(v["neo0"][1]["mean"] - v["neo0"][0]["mean"])
+                  < abs(v["alt"][1]["mean"] - v["alt"][0]["mean"]))
+        ok.append(v["neo0"][0]["mean"] < v["alt"][0]["mean"])
+    out.append(("NEO (λp = 0) gives more balanced (|CAV gain - total gain| smaller than "
+                "Altruistic MOBIL's) but smaller total gains", _verdict(ok), nums("neo0")))
+    ok = []
+    for v in per_inc.values():
+        ok.append(v["neo1"][0]["mean"] >= v["alt"][0]["mean"])
+        ok.append(abs(v["neo1"][1]["mean"] - v["neo1"][0]["mean"])
+                  < abs(v["alt"][1]["mean"] - v["alt"][0]["mean"]))
+    out.append(("NEO (λp = 1) gives total gains at least as high as Altruistic MOBIL, more "
+                "balanced between CAVs and all vehicles", _verdict(ok), nums("neo1")))
+
+    pen = {name: [res.gains(m, "avg_speed_all", scenario="discretionary", penetration=p)
+                  for p in PENETRATIONS] for name, m in CAV_MODELS.items()}
+    best = [pen["NEO (λp = 1)"][i]["mean"] >= max(pen[n][i]["mean"] for n in pen)
+            for i in range(len(PENETRATIONS))]
+    grows = pen["NEO (λp = 1)"][-1]["mean"] > pen["NEO (λp = 1)"][0]["mean"]
+    out.append(("With penetration, NEO (λp = 1) outperforms the other models at every rate "
+                "and its gain grows", _verdict([all(best), grows]),
+                "NEO (λp = 1) total gain by penetration: "
+                + ", ".join(f"{p:g}: {s['mean']:+.2f}%" for p, s in
+                            zip(PENETRATIONS, pen["NEO (λp = 1)"]))
+                + f"; best at {sum(best)}/{len(best)} rates"))
+
+    m = dict(scenario="mandatory")
+    cav_fail = res.level(MANDATORY_NEO, "failure_rate_cav", **m)
+    hum_fail = res.level(BASELINE, "failure_rate_all", **m)
+    speed_gain = res.gains(MANDATORY_NEO, "avg_speed_all", **m)
+    ok = [cav_fail["mean"] < 0.5 * hum_fail["mean"], speed_gain["mean"] > -5.0]
+    out.append(("Mandatory NEO cuts the CAVs' off-ramp failure rate far (here: by more than "
+                "half) below the human-only rate, at a minor (< 5%) cost in average speed",
+                _verdict(ok),
+                f"CAV failure rate (NEO runs) {cav_fail['mean']:.3f}, human-only failure rate "
+                f"{hum_fail['mean']:.3f}; average speed change {_g(speed_gain)}"))
+
+    neo1 = CAV_MODELS["NEO (λp = 1)"]
+    clean = res.gains(neo1, "avg_speed_all", sigma_x=0.0, sigma_v=0.0, **d)
+    noisy = res.gains(neo1, "avg_speed_all", sigma_x=max(SIGMA_X), sigma_v=max(SIGMA_V), **d)
+    md = dict(scenario="mandatory", penetration=BASE_PENETRATION)
+    f0 = res.level(MANDATORY_NEO, "failure_rate_cav", sigma_x=0.0, sigma_v=0.0, **md)
+    f1 = res.level(MANDATORY_NEO, "failure_rate_cav", sigma_x=max(SIGMA_X),
+                   sigma_v=max(SIGMA_V), **md)
+    ok = [noisy["mean"] <= clean["mean"], noisy["mean"] > 0, abs(f1["mean"] - f0["mean"]) < 0.05]
+    out.append(("Detection noise degrades the discretionary gains moderately (still > 0) and "
+                "barely affects the mandatory task (CAV failure rate within 5 points)",
+                _verdict(ok),
+                f"discretionary total gain {_g(clean)} without noise, {_g(noisy)} at "
+                f"σx = {max(SIGMA_X):g} m, σv = {max(SIGMA_V):g} m/s; mandatory CAV failure "
+                f"rate {f0['mean']:.3f} -> {f1['mean']:.3f}"))
+    return out
+
+
+def _md_table(rows: list[list[str]]) -> str:
+    head, *body = rows
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(r) + " |" for r in body]
+    return "\n".join(lines)
+
+
+def write(out: Path, res: Results, figures: dict, n_runs: int, wall: float,
+          title: str = "neolane reproduction") -> Path:
+    """Write ``report.md`` in ``out``; figures: name -> (paths, table)."""
+    lines = [f"# {title}", "",
+             f"{n_runs} runs per point; {len(res.rows)} runs in the store; this invocation "
+             f"took {wall:.0f} s of wall time.", "",
+             "Gains are paired differences against the human-only baseline (same seed: same "
+             "arrivals, lanes, routes and noise; common random numbers), in % of the "
+             "baseline, with 95% t-intervals over runs. See docs/model.md for every modelling "
+             "choice.", "", "## Findings", "",
+             "Verdict rules: *holds* when every stated comparison is true, *does not hold* "
+             "when none is, *mixed* otherwise; comparisons use the means, 'improves' needs "
+             "the 95% interval above 0.", "",
+             "| paper's finding | verdict | our numbers |", "|---|---|---|"]
+    for claim, verdict, numbers in findings(res):
+        lines.append(f"| {claim} | **{verdict}** | {numbers} |")
+    titles = {"params": "Effect of the model parameters", "penetration": "Penetration rate",
+              "mandatory": "Mandatory overtaking", "detection": "Detection errors"}
+    for name, (paths, table) in figures.items():
+        png = [p for p in paths if p.suffix == ".png"][0]
+        lines += ["", f"## {titles[name]}", "", f"![{titles[name]}]({png.name})", "",
+                  _md_table(table)]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path

@@ -1,0 +1,115 @@
+"""The result store: a DuckDB file with one row per finished run.
+
+Rows are written in one transaction per batch, keyed by the run key (PRIMARY KEY), so an
+interrupted sweep (even ``kill -9``) leaves only whole batches, never partial or duplicate
+rows, and rerunning the same sweep skips every finished run.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from neolane.metrics import metric_names
+from neolane.params import ParamError
+
+SETTING_COLUMNS = (("scenario", "VARCHAR"), ("incident", "VARCHAR"), ("inflow", "DOUBLE"),
+                   ("penetration", "DOUBLE"), ("routed_share", "DOUBLE"), ("model", "VARCHAR"),
+                   ("lambda_p", "DOUBLE"), ("sigma_x", "DOUBLE"), ("sigma_v", "DOUBLE"),
+                   ("horizon", "DOUBLE"))
+"""Settings stored as their own columns (all others are in the ``spec`` JSON)."""
+
+
+def _columns() -> list[tuple[str, str]]:
+    cols = [("key", "VARCHAR PRIMARY KEY"), *SETTING_COLUMNS, ("seed", "BIGINT"),
+            ("spec", "VARCHAR"), ("version", "VARCHAR"), ("engine", "VARCHAR"),
+            ("wall_time", "DOUBLE")]
+    return cols + [(m, "DOUBLE") for m in metric_names()]
+
+
+COLUMNS = _columns()
+COLUMN_NAMES = [c for c, _ in COLUMNS]
+
+
+class Store:
+    """A DuckDB result file (created when missing). Use as a context manager."""
+
+    def __init__(self, path: str | Path):
+        import duckdb
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.con = duckdb.connect(str(self.path))
+        except duckdb.Error as e:
+            raise ParamError(f"store: cannot open {self.path}: {e}") from None
+        cols = ", ".join(f'"{c}" {t}' for c, t in COLUMNS)
+        self.con.execute(f"CREATE TABLE IF NOT EXISTS runs ({cols})")
+
+    def __enter__(self) -> "Store":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.con.close()
+
+    def keys(self) -> set[str]:
+        """Keys of every stored run."""
+        return {k for (k,) in self.con.execute("SELECT key FROM runs").fetchall()}
+
+    def count(self) -> int:
+        return self.con.execute("SELECT count(*) FROM runs").fetchone()[0]
+
+    def insert(self, rows: list[dict]) -> None:
+        """Insert whole rows (dicts with every column) in one transaction."""
+        if not rows:
+            return
+        marks = "(" + ", ".join("?" for _ in COLUMN_NAMES) + ")"
+        values = [[row[c] for c in COLUMN_NAMES] for row in rows]
+        sql = (f"INSERT INTO runs ({', '.join(chr(34) + c + chr(34) for c in COLUMN_NAMES)}) "
+               f"VALUES {', '.join([marks] * len(rows))} ON CONFLICT DO NOTHING")
+        self.con.execute("BEGIN TRANSACTION")
+        try:
+            self.con.execute(sql, [v for row in values for v in row])
+            self.con.execute("COMMIT")
+        except BaseException:
+            self.con.execute("ROLLBACK")
+            raise
+
+    def table(self, where: str = "TRUE") -> dict:
+        """Columns of the rows matching an SQL condition, as lists."""
+        cur = self.con.execute(f"SELECT * FROM runs WHERE {where}")
+        names = [d[0] for d in cur.description]
+        rows = cur.fetchall()
+        return {n: [r[j] for r in rows] for j, n in enumerate(names)}
+
+    def export(self, out: str | Path) -> Path:
+        """Write every row to ``out`` (.csv or .parquet, by DuckDB's own writers)."""
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if out.suffix == ".csv":
+            fmt = "(HEADER, DELIMITER ',')"
+        elif out.suffix == ".parquet":
+            fmt = "(FORMAT PARQUET)"
+        else:
+            raise ParamError(f"export: file must end in .csv or .parquet, got {out.name!r}")
+        path = str(out).replace("'", "''")
+        self.con.execute(f"COPY (SELECT * FROM runs ORDER BY key) TO '{path}' {fmt}")
+        return out
+
+
+def row(run, metrics: dict, version: str, engine: str, wall_time: float) -> dict:
+    """A store row of a finished run."""
+    r = {"key": run.key, "seed": run.seed, "spec": json.dumps(run.spec.to_dict(), sort_keys=True),
+         "version": version, "engine": engine, "wall_time": wall_time}
+    for c, _ in SETTING_COLUMNS:
+        r[c] = run.settings.get(c)
+    r["incident"] = run.spec.incident.kind
+    r["routed_share"] = run.spec.demand.routed_share
+    r["lambda_p"] = run.spec.cav.lambda_p
+    for m in metric_names():
+        v = metrics[m]
+        r[m] = None if v != v else float(v)  # NaN -> NULL
+    return r

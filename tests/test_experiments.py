@@ -1,0 +1,163 @@
+"""Sweeps: grid expansion, the resumable store (kill -9, Ctrl-C), Ray = local, reproduce."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from neolane.cli import main
+from neolane.experiments import paper
+from neolane.experiments.executor import execute
+from neolane.experiments.grid import expand, load_sweep, make_run, unique
+from neolane.experiments.store import Store
+from neolane.params import ParamError
+
+BASE = {"scenario": "discretionary", "incident": "slow", "horizon": 60.0}
+
+
+def test_grid_is_the_factorial_product_times_seeds():
+    runs = expand(BASE, {"inflow": [800.0, 1200.0], "penetration": [0.1, 0.2, 0.4],
+                         "model": ["neo", "human"]}, seeds=[0, 1])
+    assert len(runs) == 2 * 3 * 2 * 2
+    assert len({r.key for r in runs}) == len(runs)
+    assert {r.spec.demand.inflow for r in runs} == {800.0, 1200.0}
+    assert {(r.settings["model"], r.spec.cav.lambda_d) for r in runs} == {("neo", 100.0),
+                                                                           ("human", 0.0)}
+
+
+def test_run_key_is_the_resolved_spec_and_seed():
+    a = make_run({**BASE, "inflow": 800.0}, 3)
+    assert a.key == make_run({**BASE, "inflow": 800}, 3).key  # same spec, int or float
+    assert a.key != make_run({**BASE, "inflow": 800.0}, 4).key
+    assert len(unique([a, make_run({**BASE, "inflow": 800.0}, 3)])) == 1
+
+
+def test_bad_grid_fields():
+    with pytest.raises(ParamError, match="inflw: unknown sweep field"):
+        make_run({**BASE, "inflw": 3}, 0)
+    with pytest.raises(ParamError, match="grid.inflow: must be a non-empty list"):
+        expand(BASE, {"inflow": 800}, [0])
+
+
+def test_paper_grids_have_the_papers_sizes():
+    assert len(paper.points("params")) == 2 * 4 * 4
+    assert len(paper.points("penetration")) == 2 * 4 * 7 * 4
+    assert len(paper.points("mandatory")) == 4 * 7 * 2
+    assert len(paper.points("detection")) == 9 * 4 * 3 + 4 * 3
+    runs = paper.runs(n_runs=1)
+    # params is a subset of penetration (p = 0.2), detection's noise-free points too
+    assert len(runs) == 2 * 4 * 7 * 4 + 4 * 7 * 2 + 8 * 4 * 3
+
+
+def test_store_ignores_duplicates_and_exports(tmp_path):
+    runs = expand(BASE, {"inflow": [800.0, 1000.0]}, seeds=[0, 1])
+    with Store(tmp_path / "s.duckdb") as store:
+        assert execute(runs, store, progress=False) == 4
+        assert execute(runs, store, progress=False) == 0  # all finished: skipped
+        assert store.count() == 4
+        out = store.export(tmp_path / "s.csv")
+    lines = out.read_text().splitlines()
+    assert len(lines) == 5 and lines[0].startswith("key,scenario,incident,inflow")
+
+
+def _sweep_file(tmp_path, n_inflows=12, runs=12):
+    cfg = tmp_path / "big.toml"
+    inflows = ", ".join(str(800 + 50 * i) for i in range(n_inflows))
+    cfg.write_text(f'name = "big"\nruns = {runs}\n[base]\nscenario = "discretionary"\n'
+                   f'incident = "stopped"\nhorizon = 600.0\n[grid]\ninflow = [{inflows}]\n')
+    return cfg
+
+
+def _start(cfg, out):
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    return subprocess.Popen([sys.executable, "-m", "neolane.cli", "sweep", str(cfg), "--out",
+                             str(out), "--jobs", "1"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_first_commit(out: Path, proc, timeout=60.0):
+    """Wait until the write-ahead log grows past the table creation: a batch committed."""
+    wal = out / "big.duckdb.wal"
+    t0 = time.time()
+    first = None
+    while time.time() - t0 < timeout and proc.poll() is None:
+        size = wal.stat().st_size if wal.exists() else 0
+        if size > 0 and first is None:
+            first = size
+        elif first is not None and size > first:
+            time.sleep(0.2)
+            return
+        time.sleep(0.02)
+    raise AssertionError("the sweep committed nothing in time")
+
+
+def test_kill_9_loses_only_runs_in_flight_and_rerun_completes(tmp_path):
+    cfg = _sweep_file(tmp_path)
+    out = tmp_path / "out"
+    proc = _start(cfg, out)
+    _wait_for_first_commit(out, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    _, runs = load_sweep(str(cfg))
+    expected = {r.key for r in runs}
+    with Store(out / "big.duckdb") as store:
+        partial = store.keys()
+    assert 0 < len(partial) < len(expected)
+    assert partial <= expected
+    assert main(["sweep", str(cfg), "--out", str(out)]) == 0
+    with Store(out / "big.duckdb") as store:
+        table = store.table()
+    assert len(table["key"]) == len(expected) == len(set(table["key"]))
+    assert set(table["key"]) == expected
+    assert all(v is not None for v in table["avg_speed_all"])
+
+
+def test_ctrl_c_stops_cleanly_with_exit_130(tmp_path):
+    cfg = _sweep_file(tmp_path)
+    out = tmp_path / "out"
+    proc = _start(cfg, out)
+    _wait_for_first_commit(out, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert "rerun the same command to continue" in err
+    assert "Traceback" not in err
+    with Store(out / "big.duckdb") as store:
+        assert store.count() > 0
+
+
+def test_ray_and_local_executors_give_identical_rows(tmp_path):
+    pytest.importorskip("ray")
+    import ray
+
+    runs = expand(BASE, {"inflow": [900.0, 1300.0], "penetration": [0.3],
+                         "model": ["neo"]}, seeds=[5, 6])
+    with Store(tmp_path / "local.duckdb") as a, Store(tmp_path / "ray.duckdb") as b:
+        execute(runs, a, progress=False)
+        try:
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+            execute(runs, b, ray_address="local", progress=False, batch_size=2)
+        finally:
+            ray.shutdown()
+        ta, tb = a.table("TRUE ORDER BY key"), b.table("TRUE ORDER BY key")
+    skip = {"wall_time"}
+    for col in ta:
+        if col not in skip:
+            assert ta[col] == tb[col], col
+
+
+def test_reproduce_end_to_end_reduced(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--runs", "2", "--horizon", "120", "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    assert text.count("**holds**") + text.count("**mixed**") + text.count("**does not hold**") == 6
+    for name in ("fig1_model_parameters", "fig2_penetration", "fig3_mandatory", "fig4_detection"):
+        assert (out / f"{name}.png").stat().st_size > 10_000
+        assert (out / f"{name}.svg").exists()
+    rows = (out / "runs.csv").read_text().splitlines()
+    assert len(rows) - 1 == len(paper.runs(n_runs=2, horizon=120.0))
+    assert "already stored" in capsys.readouterr().out
