@@ -18,7 +18,6 @@ MODELS = {
     "altruistic-mobil": Weights(lambda_s=1.0, lambda_p=1.0, lambda_d=0.0, lambda_m=0.0),
     "neo": Weights(lambda_s=1.0, lambda_p=0.0, lambda_d=100.0, lambda_m=100.0, realign=True),
 }
-HUMAN_WEIGHTS = MODELS["human"]
 
 
 def cav_weights(model: str, **overrides) -> Weights:
