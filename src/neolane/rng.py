@@ -17,6 +17,8 @@ STREAM_DETECTION = 2
 """Key stream of the broadcast noise: i = quantity index, k = broadcast update index."""
 
 _MASK = 0xFFFFFFFFFFFFFFFF
+_TWO_POW_M53 = 2.0 ** -53
+_TWO_PI = 2.0 * math.pi
 _GAMMA = 0x9E3779B97F4A7C15
 _M1 = 0xBF58476D1CE4E5B9
 _M2 = 0x94D049BB133111EB
@@ -34,9 +36,9 @@ def normal_py(seed: int, stream: int, i: int, k: int) -> float:
     h = _mix_py((h + i * _GAMMA) & _MASK)
     h = _mix_py((h + k) & _MASK)
     h2 = _mix_py((h + _GAMMA) & _MASK)
-    u1 = ((h >> 11) + 1) * 2.0 ** -53
-    u2 = (h2 >> 11) * 2.0 ** -53
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    u1 = ((h >> 11) + 1) * _TWO_POW_M53
+    u2 = (h2 >> 11) * _TWO_POW_M53
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
 
 
 _U_GAMMA = np.uint64(_GAMMA)
@@ -63,6 +65,6 @@ def normal(seed, stream, i, k):
     h = _mix(h + np.uint64(i) * _U_GAMMA)
     h = _mix(h + np.uint64(k))
     h2 = _mix(h + _U_GAMMA)
-    u1 = np.float64((h >> _S11) + _ONE) * 2.0 ** -53
-    u2 = np.float64(h2 >> _S11) * 2.0 ** -53
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    u1 = np.float64((h >> _S11) + _ONE) * _TWO_POW_M53
+    u2 = np.float64(h2 >> _S11) * _TWO_POW_M53
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
