@@ -112,3 +112,10 @@ def test_importing_the_package_and_cli_loads_no_heavy_dependency():
             "{'numba', 'numpy', 'matplotlib', 'pyarrow', 'tqdm'}))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.stdout.strip() == "[]"
+
+
+def test_backend_choice_is_validated(capsys):
+    assert main(["run", "discretionary", "--backend", "vissim"]) == 2
+    assert "backend: must be one of engine, sumo" in capsys.readouterr().err
+    assert main(["run", "discretionary", "--backend", "sumo", "--plot", "x.png"]) == 2
+    assert "plot: only with --backend engine" in capsys.readouterr().err

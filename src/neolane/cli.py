@@ -7,6 +7,7 @@ field and what is allowed, and exits with code 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -167,7 +168,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     from neolane import engine, metrics
 
     seeds = list(range(settings["seed"], settings["seed"] + settings["seeds"]))
-    raw = engine.simulate([spec] * len(seeds), seeds, progress=len(seeds) > 16)
+    if settings["backend"] == "sumo":
+        for key in ("trajectories", "plot"):
+            if settings[key]:
+                raise ParamError(f"{key}: only with --backend engine")
+        from neolane.backends.sumo import run_sumo
+
+        spec = spec.replace(idm=dataclasses.replace(spec.idm, accel_noise=0.0))
+        print("backend sumo: acceleration noise off (not reproduced in SUMO)", file=sys.stderr)
+        raw = run_sumo(spec, seeds, insertion=settings["sumo_insertion"])
+    else:
+        raw = engine.simulate([spec] * len(seeds), seeds, progress=len(seeds) > 16)
     runs = [metrics.run_metrics(row, spec.road.n_lanes) for row in raw]
     summary = metrics.summarise(runs)
     written = []
@@ -198,7 +209,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         print(f"{settings['scenario']}: {spec.incident.kind} incident, "
               f"{spec.demand.inflow:g} veh/h/lane, penetration {spec.demand.penetration:g} "
-              f"({settings['model']}), {len(seeds)} seeds; mean [95% CI]")
+              f"({settings['model']}), {len(seeds)} seeds, {settings['backend']}; "
+              "mean [95% CI]")
         print(format_table(summary))
         for path in written:
             print(f"wrote {path} (configuration: {path}.config.toml)")

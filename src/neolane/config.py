@@ -57,7 +57,14 @@ OPTIONS = (
     Option("record_every", float, 1.0, "trajectory sampling period [s] (default: 1)"),
     Option("plot", str, None, "draw the first seed's time-space diagram to FILE (.png/.svg)"),
     Option("json", bool, False, "print the results as JSON instead of a table"),
+    Option("backend", str, "engine", "simulator: engine (the compiled engine) or sumo (Eclipse "
+           "SUMO through libsumo with the same controller; pip install 'neolane[sumo]'; "
+           "noise-free, one run at a time) (default: engine)"),
+    Option("sumo_insertion", str, "engine", "with --backend sumo, who inserts vehicles: engine "
+           "(the engine's per-lane queues and insertion speeds) or sumo (SUMO's own, "
+           "departSpeed max) (default: engine)"),
 )
+BACKENDS = ("engine", "sumo")
 OPTION_NAMES = {o.name: o for o in OPTIONS}
 SECTIONS = tuple(f.name for f in dataclasses.fields(RunSpec))
 
@@ -174,6 +181,12 @@ def resolve(settings: dict) -> RunSpec:
         raise ParamError(f"seeds: must be an integer >= 1, got {settings['seeds']}")
     if settings["seed"] < 0:
         raise ParamError(f"seed: must be an integer >= 0, got {settings['seed']}")
+    if settings["backend"] not in BACKENDS:
+        raise ParamError(f"backend: must be one of {', '.join(BACKENDS)}, "
+                         f"got {settings['backend']!r}")
+    if settings["sumo_insertion"] not in ("engine", "sumo"):
+        raise ParamError(f"sumo_insertion: must be engine or sumo, "
+                         f"got {settings['sumo_insertion']!r}")
     if settings["record_every"] <= 0:
         raise ParamError(f"record_every: must be > 0 [s], got {settings['record_every']}")
     return apply_overrides(spec, settings["overrides"])
@@ -191,7 +204,8 @@ def dump_toml(settings: dict, spec: RunSpec) -> str:
     """The fully resolved configuration as TOML, loadable with ``--config``."""
     lines = ["# neolane resolved configuration", f'scenario = "{settings["scenario"]}"']
     for opt in OPTIONS:
-        if opt.name in ("incident", "trajectories", "plot", "json"):
+        if opt.name in ("incident", "trajectories", "plot", "json", "backend",
+                        "sumo_insertion"):
             continue
         value = settings[opt.name]
         if value is not None:

@@ -1,0 +1,816 @@
+"""SUMO backend: neolane's lane-change controllers inside Eclipse SUMO.
+
+- :func:`run_sumo` (``run_sumo(spec, seeds) -> ndarray [len(seeds), layout.N_METRICS]``):
+  the engine's runs in SUMO with the same arrivals (``arrivals.schedule``), the same
+  controller and the same metric columns, so ``metrics.run_metrics`` works on each row.
+- :class:`NeoController`: the controller in your own libsumo / TraCI loop.
+- :func:`decide_lane_changes`: one step's decisions on a state you give it.
+
+SUMO settings: SUMO's IDM (``carFollowModel="IDM"``, the spec's a, b, T, s0 as minGap, v0 as
+maxSpeed and desiredMaxSpeed, delta, length, speedFactor 1, no speed deviation; IDM
+``stepping`` = dt, i.e. one integration step per simulation step), ``--step-length dt``,
+``--step-method.ballistic``, ``--time-to-teleport -1``, ``--eager-insert`` (a blocked
+lane does not block the other lanes' insertions: per-lane queues, like the engine).
+Every lane change of a counted vehicle is decided by our controller (the engine's
+compiled ``current_lane_terms`` / ``lane_change_incentive`` / ``target_lane_terms``,
+called from :func:`decide_step`) on the state read from variable subscriptions, and
+requested with ``changeLane``; SUMO's own lane changing is off
+(:data:`LANE_CHANGE_MODE_NEO`). The broadcast reuses ``incidents.detect`` and
+``incidents.add_noise`` on the engine's lane layout. Acceleration noise is *not*
+reproduced (runs are noise-free; a warning is issued when ``idm.accel_noise > 0``).
+See docs/validation.md for the measured differences with the engine.
+
+libsumo is imported lazily (inside the functions), so importing this module needs only
+numpy and numba.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import shutil
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from neolane.arrivals import schedule
+from neolane.engine import n_steps, pack_classes, pack_run
+from neolane.engine.kernel import first_not_ahead, insert_speed
+from neolane.engine.layout import (
+    CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, HUMAN, INCIDENT,
+    INCIDENT_EXIT, LANE_CHANGES, MAIN, N_CLASSES, N_METRICS, N_PER_CLASS, RAMP,
+    REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
+)
+from neolane.incidents import (
+    BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, add_noise, detect, empty_broadcast,
+)
+from neolane.models.incentive import lane_change_incentive
+from neolane.models.mobil import current_lane_terms, target_lane_terms
+from neolane.params import ParamError, RunSpec
+
+INF = math.inf
+TARGET_LANE = 0
+"""The off-ramp is reached from lane 0."""
+
+__all__ = ["run_sumo", "run_one", "NeoController", "decide_lane_changes", "decide_step",
+           "LANE_CHANGE_MODE_NEO", "import_sumo"]
+
+
+@njit(cache=True)
+def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, step, seed,
+                bc, controlled, out_id, out_target):
+    """Lane-change requests of one step.
+
+    p: RUN_DTYPE record (engine.pack_run); weights [3, 5] per class; use_bc: update the
+    broadcast at this step when ``step % bc_steps == 0``; ids, lanes, xs [m], vs [m/s]: the
+    vehicles on the main road (id 0 is the incident vehicle when present); cls, route,
+    next_lc [s], controlled: per-id arrays (size >= max id + 1); t [s], step: the time and
+    index of this step; bc: the broadcast vector (updated in place, held between updates).
+    Writes the accepted requests (id, target lane) to out_id/out_target; returns their count.
+    """
+    n = ids.shape[0]
+    nl = p.n_lanes
+    cap = cls.shape[0]
+    front = cap
+    back = cap + 1
+    L = p.veh_len
+    x = np.empty(cap + 2)
+    v = np.zeros(cap + 2)
+    x[:] = -INF
+    x[front] = INF
+    x[back] = -INF
+    lane = np.zeros(cap, np.int64)
+    for j in range(n):
+        x[ids[j]] = xs[j]
+        v[ids[j]] = vs[j]
+        lane[ids[j]] = lanes[j]
+    # lanes front to back (decreasing x; equal x: lower id first, deterministic)
+    key = np.empty(n)
+    for j in range(n):
+        key[j] = -xs[j]
+    srt = np.argsort(key, kind="mergesort")
+    order = np.empty((nl, n + 2), np.int64)
+    order[:, 0] = front
+    cnt = np.zeros(nl, np.int64)
+    for jj in range(n):
+        j = srt[jj]
+        ln = lanes[j]
+        cnt[ln] += 1
+        order[ln, cnt[ln]] = ids[j]
+    for ln in range(nl):
+        order[ln, cnt[ln] + 1] = back
+    idm = (p.v0, p.T, p.a, p.b, p.delta, p.s0)
+    road = (L, p.b_safe, p.b_safe_ego, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
+    inc_adj = p.inc_lane + 1 if p.inc_lane + 1 < nl else max(p.inc_lane - 1, 0)
+    bc_steps = max(1, int(round(p.bc_period / p.dt)))
+    # 1. broadcast
+    if use_bc and step % bc_steps == 0:
+        present = False
+        for j in range(n):
+            if ids[j] == 0 and cls[0] == INCIDENT:
+                present = True
+        if present:
+            detect(order, cnt, x, v, 0, p.inc_lane, L, p.queue_speed, p.queue_gap,
+                   p.bc_window, p.v0, bc)
+            add_noise(bc, p.sigma_x, p.sigma_v, seed, step // bc_steps)
+        else:
+            bc[BC_VALID] = 0.0
+    # 2a. decisions on the state at t
+    want = np.zeros(cap, np.int64)
+    cands = np.empty(n, np.int64)
+    n_cand = 0
+    for ln in range(nl):
+        for k in range(1, cnt[ln] + 1):
+            i = order[ln, k]
+            if controlled[i] == 0 or cls[i] == INCIDENT or t < next_lc[i]:
+                continue
+            xi = x[i]
+            routed = route[i] == RAMP
+            if routed and xi >= p.ramp_pos - p.fail_offset:
+                continue
+            vi = v[i]
+            ci = cls[i]
+            w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3], weights[ci, 4])
+            lead = order[ln, k - 1]
+            fol = order[ln, k + 1]
+            a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
+                                            p.v0, p.T, p.a, p.b, p.delta, p.s0)
+            best = p.threshold
+            best_dir = 0
+            for d in (-1, 1):
+                tl = ln + d
+                if tl < 0 or tl >= nl:
+                    continue
+                pt = first_not_ahead(order, cnt, tl, x, xi)
+                lead2 = order[tl, pt - 1]
+                fol2 = order[tl, pt]
+                bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln],
+                       bc[BC_SPEEDS + tl], bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj])
+                g, safe, _ = lane_change_incentive(
+                    xi, vi, ln, tl, a_c, d_old, x[lead2], v[lead2], x[fol2], v[fol2],
+                    routed, w, bcs, road, idm)
+                if safe and g > best:
+                    best = g
+                    best_dir = d
+            if best_dir != 0:
+                want[i] = best_dir
+                cands[n_cand] = i
+                n_cand += 1
+    # 2b. front to back (equal x: lower lane first), re-checked on the lanes as changed
+    n_out = 0
+    if n_cand > 0:
+        # cands are in lane order, so the stable sort keeps the lower lane first on ties
+        key2 = np.empty(n_cand)
+        for c in range(n_cand):
+            key2[c] = -x[cands[c]]
+        by_pos = np.argsort(key2, kind="mergesort")
+        for c in range(n_cand):
+            i = cands[by_pos[c]]
+            ln = lane[i]
+            tl = ln + want[i]
+            xi = x[i]
+            pt = first_not_ahead(order, cnt, tl, x, xi)
+            lead2 = order[tl, pt - 1]
+            fol2 = order[tl, pt]
+            _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2], v[fol2], L,
+                                           p.b_safe, p.b_safe_ego, p.v0, p.T, p.a, p.b,
+                                           p.delta, p.s0)
+            if not safe:
+                continue
+            k = first_not_ahead(order, cnt, ln, x, xi)
+            while order[ln, k] != i:
+                k += 1
+            for j in range(k, cnt[ln] + 1):
+                order[ln, j] = order[ln, j + 1]
+            cnt[ln] -= 1
+            for j in range(cnt[tl] + 2, pt, -1):
+                order[tl, j] = order[tl, j - 1]
+            order[tl, pt] = i
+            cnt[tl] += 1
+            lane[i] = tl
+            out_id[n_out] = i
+            out_target[n_out] = tl
+            n_out += 1
+    return n_out
+
+
+# =======================================================================================
+# SUMO access (imported lazily)
+# =======================================================================================
+
+LANE_CHANGE_MODE_NEO = 512
+"""laneChangeMode of a vehicle whose lane changes our controller decides: bits 0-7 zero (no
+strategic, cooperative, speed-gain or keep-right changes of SUMO's own), bits 9-8 = 10
+(SUMO executes a TraCI request only when it respects the speed and brake gaps of others)."""
+LC_ASSERTIVE = 100.0
+"""lcAssertive of the vTypes in :func:`run_sumo`: SUMO divides its own required lane-change
+gaps (IDM's v T + v dv / (2 sqrt(a b)), 24 m at 20 m/s) by this, so its check is only a
+backstop (it still refuses a change closer than minGap to the new leader or follower)
+and our controller's MOBIL criterion (b_safe) decides. With SUMO's default 1, SUMO refused
+43% of the requests in a 300 s stopped-incident run at 800 veh/h/lane (docs/validation.md)."""
+LANE_CHANGE_MODE_NONE = 0
+"""laneChangeMode of the incident vehicle: no lane changes at all."""
+
+_VARS = None  # the subscribed variables, filled on the first import of libsumo
+
+
+def import_sumo():
+    """``libsumo`` (one simulation per process), or ParamError without the sumo extra."""
+    global _VARS
+    try:
+        # libsumo prints a pyarrow-version warning on stdout at import: keep stdout clean
+        # (e.g. for JSON output) by sending it to stderr
+        with contextlib.redirect_stdout(sys.stderr):
+            import libsumo
+        import sumolib  # noqa: F401  (part of the extra; the network tools need it)
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise ParamError("backend sumo: needs the sumo extra: pip install 'neolane[sumo]'") from exc
+    if _VARS is None:
+        c = libsumo.constants
+        _VARS = (c.VAR_ROAD_ID, c.VAR_LANE_INDEX, c.VAR_LANEPOSITION, c.VAR_SPEED)
+    return libsumo
+
+
+def sumo_binary() -> str:
+    """Path of the ``sumo`` binary (for libsumo.start's argument list)."""
+    try:
+        import sumo
+
+        cand = Path(sumo.SUMO_HOME) / "bin" / "sumo"
+        if cand.exists():
+            return str(cand)
+    except ImportError:
+        pass
+    return shutil.which("sumo") or "sumo"
+
+
+# =======================================================================================
+# The controller inside a TraCI / libsumo loop
+# =======================================================================================
+
+class NeoController:
+    """Lane changes of SUMO vehicles decided by neolane's controller (MOBIL + NEO).
+
+    Use in your own libsumo (or traci) loop on a straight highway::
+
+        ctl = NeoController(spec, main_edges=[("main", 0.0)], incident_id="inc")
+        while ...:
+            ctl.step()                 # decide on the state at t, send changeLane requests
+            libsumo.simulationStep()   # SUMO moves the vehicles and executes the requests
+
+    spec: the RunSpec whose lane-change parameters (``spec.lc``), IDM table (``spec.idm``,
+    used inside the incentive), weights (``spec.human``, ``spec.cav``), road (``n_lanes``,
+    ``ramp_pos``, ``fail_offset``) and broadcast rules (``spec.detection``) are used.
+    main_edges: the main road as (edge id, x of its start [m]) in driving order (lane i of
+    one edge must continue into lane i of the next); default from the spec's road as built
+    by :func:`neolane.backends.sumo_network.build_network`. ramp_edge: the off-ramp edge
+    (None: no ramp). incident_id: the SUMO id of the incident vehicle (for the broadcast;
+    its lane changes are switched off). classify(vid) -> (cls, routed) or None: the class
+    (``codes.HUMAN`` / ``codes.CAV``) of a new vehicle and whether it heads for the off-ramp;
+    None leaves the vehicle to SUMO (it is still seen as a neighbour). The default:
+    vType id containing "cav" is a CAV, a route ending on ``ramp_edge`` is routed.
+    sumo: the libsumo or traci module (default libsumo). seed: seeds the broadcast noise.
+    execution: "changeLane" (default; SUMO executes the request in its lane-change phase,
+    after the move of the step, with its own gap check) or "moveTo" (the vehicle is moved
+    to the target lane at once, before SUMO's next move, as in the engine; no SUMO check:
+    for validation).
+
+    Routed vehicles: a routed vehicle that is not in lane 0 at ramp_pos - fail_offset has
+    failed (``failed`` counts it) and, when its route ends on the off-ramp, is sent to the
+    end of the main road (``setRoute``); a routed vehicle in lane 0 there is committed
+    and, when its route does not already end on the off-ramp, sent to it (``setRoute``).
+    ``exited_ramp`` counts routed vehicles seen on the off-ramp edge. Counters
+    (``lane_changes``, ``failed``, ``exited_ramp``) are per class [HUMAN, CAV];
+    ``lane_change_log`` lists the executed changes (time, id, from, to, x).
+    """
+
+    def __init__(self, spec: RunSpec, *, main_edges=None, ramp_edge: str | None = "auto",
+                 incident_id: str | None = None, classify=None, sumo=None, seed: int = 0,
+                 lane_change_mode: int = LANE_CHANGE_MODE_NEO, execution: str = "changeLane"):
+        from neolane.backends import sumo_network as net
+
+        if execution not in ("changeLane", "moveTo"):
+            raise ParamError(f"execution: must be 'changeLane' or 'moveTo', got {execution!r}")
+        self.execution = execution
+
+        global _VARS
+        self.sumo = sumo if sumo is not None else import_sumo()
+        if _VARS is None:  # a traci module passed in: its constants are libsumo's
+            c = self.sumo.constants
+            _VARS = (c.VAR_ROAD_ID, c.VAR_LANE_INDEX, c.VAR_LANEPOSITION, c.VAR_SPEED)
+        self.spec = spec
+        self.edges = dict(main_edges if main_edges is not None else net.main_edges(spec))
+        self.last_edge = list(self.edges)[-1]
+        if ramp_edge == "auto":
+            ramp_edge = net.RAMP_EDGE if net.has_ramp_edge(spec) else None
+        self.ramp_edge = ramp_edge
+        self.incident_id = incident_id
+        self.classify = classify or self._default_classify
+        self.seed = int(seed)
+        self.lane_change_mode = int(lane_change_mode)
+        self.p = pack_run(spec)[()]
+        cp = pack_classes(spec)
+        self.weights = np.zeros((N_CLASSES, 5))
+        for c in range(N_CLASSES):
+            self.weights[c] = (cp[c]["ls"], cp[c]["lp"], cp[c]["ld"], cp[c]["lm"],
+                               cp[c]["realign"])
+        self.use_bc = (spec.incident.kind != "none" and incident_id is not None
+                       and (spec.human.uses_broadcast or spec.cav.uses_broadcast))
+        self.bc = empty_broadcast(spec.road.n_lanes)
+        self.dt = float(spec.sim.dt)
+        # per-vehicle state, indexed by an internal id (0: the incident vehicle)
+        self.index: dict[str, int] = {}
+        self.names: list[str] = ["" if incident_id is None else incident_id]
+        self._cap = 64
+        self.cls = np.full(self._cap, -1, np.int64)
+        self.route = np.zeros(self._cap, np.int64)
+        self.next_lc = np.zeros(self._cap)
+        self.controlled = np.zeros(self._cap, np.int64)
+        self.to_ramp = np.zeros(self._cap, np.bool_)
+        self.last_lane = np.full(self._cap, -1, np.int64)
+        self.done = np.zeros(self._cap, np.bool_)  # left the main road (ramp) or arrived
+        if incident_id is not None:
+            self.index[incident_id] = 0
+            self.cls[0] = INCIDENT
+        # counters (per class: HUMAN, CAV)
+        self.lane_changes = np.zeros(2, np.int64)
+        self.requests = 0
+        self.failed = np.zeros(2, np.int64)
+        self.exited_ramp = np.zeros(2, np.int64)
+        self.lane_change_log: list[tuple] = []  # (time, id, from, to, x)
+        self.failed_ids: list[str] = []
+        self.ramp_ids: list[str] = []
+        self.state = None  # (ids, lanes, xs, vs) of the last observation
+        self._out_id = np.zeros(0, np.int64)
+        self._out_target = np.zeros(0, np.int64)
+
+    # -- registration -------------------------------------------------------------------
+    def _default_classify(self, vid: str):
+        vtype = self.sumo.vehicle.getTypeID(vid)
+        cls = CAV if "cav" in vtype.lower() else HUMAN
+        routed = (self.ramp_edge is not None
+                  and self.sumo.vehicle.getRoute(vid)[-1] == self.ramp_edge)
+        return cls, routed
+
+    def _grow(self, need: int) -> None:
+        if need < self._cap:
+            return
+        cap = max(need + 1, 2 * self._cap)
+        for name, fill in (("cls", -1), ("route", 0), ("next_lc", 0.0), ("controlled", 0),
+                           ("to_ramp", False), ("last_lane", -1), ("done", False)):
+            old = getattr(self, name)
+            new = np.full(cap, fill, old.dtype)
+            new[: self._cap] = old
+            setattr(self, name, new)
+        self._cap = cap
+
+    def add_vehicle(self, vid: str, cls: int | None = None, routed: bool = False,
+                    to_ramp: bool | None = None) -> int:
+        """Register a vehicle (done automatically for departed vehicles): subscribe to its
+        road, lane, position and speed; with ``cls`` (HUMAN / CAV) our controller decides
+        its lane changes (laneChangeMode ``lane_change_mode``), with None it is only seen."""
+        s = self.sumo
+        if vid in self.index and vid != self.incident_id:
+            return self.index[vid]
+        s.vehicle.subscribe(vid, _VARS)
+        if vid == self.incident_id:
+            s.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE_NONE)
+            return 0
+        i = len(self.names)
+        self._grow(i)
+        self.names.append(vid)
+        self.index[vid] = i
+        if cls is None:
+            self.cls[i] = HUMAN
+            self.controlled[i] = 0
+        else:
+            self.cls[i] = int(cls)
+            self.controlled[i] = 1
+            self.route[i] = RAMP if routed else MAIN
+            if to_ramp is None:
+                to_ramp = bool(routed and self.ramp_edge is not None
+                               and s.vehicle.getRoute(vid)[-1] == self.ramp_edge)
+            self.to_ramp[i] = to_ramp
+            s.vehicle.setLaneChangeMode(vid, self.lane_change_mode)
+        return i
+
+    # -- one step -----------------------------------------------------------------------
+    def observe(self, t: float | None = None):
+        """Register departed vehicles, read the subscriptions, count executed lane changes,
+        handle off-ramp failures; returns (ids, lanes, xs, vs) of the vehicles on the main
+        road (internal ids; x [m] along the road, v [m/s]), also kept as ``self.state``."""
+        s = self.sumo
+        t = s.simulation.getTime() if t is None else float(t)
+        for vid in s.simulation.getDepartedIDList():
+            if vid in self.index and vid != self.incident_id:
+                continue
+            if vid == self.incident_id:
+                self.add_vehicle(vid)
+                continue
+            kind = self.classify(vid)
+            if kind is None:
+                self.add_vehicle(vid, None)
+            else:
+                self.add_vehicle(vid, kind[0], bool(kind[1]))
+        for vid in s.simulation.getArrivedIDList():
+            i = self.index.get(vid)
+            if i is not None:
+                self.done[i] = True
+        res = s.vehicle.getAllSubscriptionResults()
+        c_road, c_lane, c_pos, c_speed = _VARS
+        ids, lanes, xs, vs = [], [], [], []
+        index, edges, ramp = self.index, self.edges, self.ramp_edge
+        for vid, r in res.items():
+            i = index.get(vid)
+            if i is None or self.done[i]:
+                continue
+            road = r.get(c_road)
+            off = edges.get(road)
+            if off is None:
+                if road == ramp and ramp is not None and i != 0:
+                    self.done[i] = True
+                    if self.route[i] == RAMP and self.controlled[i]:
+                        self.exited_ramp[self.cls[i]] += 1
+                        self.ramp_ids.append(vid)
+                continue
+            ids.append(i)
+            lanes.append(r[c_lane])
+            xs.append(off + r[c_pos])
+            vs.append(r[c_speed])
+        self.state = (np.asarray(ids, np.int64), np.asarray(lanes, np.int64),
+                      np.asarray(xs, np.float64), np.asarray(vs, np.float64))
+        self._bookkeeping(t)
+        return self.state
+
+    def _bookkeeping(self, t: float) -> None:
+        """Executed lane changes (counted, cooldown started) and, with an off-ramp, failures
+        (not in lane 0 at ramp_pos - fail_offset) and commitment of routed vehicles."""
+        s = self.sumo
+        ids, lanes, xs, _ = self.state
+        # lane i of one main edge continues as lane i of the next
+        prev = self.last_lane[ids]
+        for j in np.nonzero((prev >= 0) & (prev != lanes))[0]:
+            i = ids[j]
+            if i == 0 or not self.controlled[i]:
+                continue
+            self.lane_changes[self.cls[i]] += 1
+            self.next_lc[i] = t - self.dt + self.spec.lc.cooldown  # decided one step ago
+            self.lane_change_log.append((t, self.names[i], int(prev[j]), int(lanes[j]),
+                                         float(xs[j])))
+        self.last_lane[ids] = lanes
+        road = self.spec.road
+        if road.ramp_pos is None:
+            return
+        x_fail = road.ramp_pos - road.fail_offset
+        for j in np.nonzero((self.route[ids] == RAMP) & (xs >= x_fail))[0]:
+            i = ids[j]
+            if not self.controlled[i]:
+                continue
+            vid = self.names[i]
+            if lanes[j] != TARGET_LANE:
+                self.route[i] = FAILED
+                self.failed[self.cls[i]] += 1
+                self.failed_ids.append(vid)
+                if self.to_ramp[i]:
+                    s.vehicle.setRoute(vid, self._main_from(xs[j]))
+                    self.to_ramp[i] = False
+            elif not self.to_ramp[i] and self.ramp_edge is not None:
+                # setRoute, not changeTarget: this close to the diverge SUMO reroutes from
+                # the next edge (it can no longer brake before it), whence the ramp is
+                # unreachable
+                s.vehicle.setRoute(vid, [self._main_from(xs[j])[0], self.ramp_edge])
+                self.to_ramp[i] = True
+
+    def _main_from(self, x: float) -> list[str]:
+        """The main-road edges from the one holding position x [m] to the road end."""
+        names = list(self.edges)
+        k = 0
+        for n, name in enumerate(names):
+            if x >= self.edges[name]:
+                k = n
+        return names[k:]
+
+    def decide(self, t: float | None = None) -> int:
+        """Update the broadcast, decide on the last observed state (time t [s]) and send
+        the lane-change requests; returns how many were sent."""
+        s = self.sumo
+        t = s.simulation.getTime() if t is None else float(t)
+        step = int(round(t / self.dt))
+        ids, lanes, xs, vs = self.state
+        n = ids.shape[0]
+        if self._out_id.shape[0] < n:
+            self._out_id = np.zeros(2 * n + 16, np.int64)
+            self._out_target = np.zeros(2 * n + 16, np.int64)
+        n_out = decide_step(self.p, self.weights, self.use_bc, ids, lanes, xs, vs, self.cls,
+                            self.route, self.next_lc, t, step, self.seed, self.bc,
+                            self.controlled, self._out_id, self._out_target)
+        if self.execution == "changeLane":
+            for c in range(n_out):
+                s.vehicle.changeLane(self.names[self._out_id[c]], int(self._out_target[c]),
+                                     self.dt)
+        else:  # "moveTo": at once, before SUMO's next move (as the engine; no SUMO check)
+            pos = {int(i): j for j, i in enumerate(ids)}
+            for c in range(n_out):
+                i = int(self._out_id[c])
+                x = float(xs[pos[i]])
+                edge = self._main_from(x)[0]
+                s.vehicle.moveTo(self.names[i], f"{edge}_{int(self._out_target[c])}",
+                                 x - self.edges[edge])
+        self.requests += n_out
+        return n_out
+
+    def step(self, t: float | None = None) -> int:
+        """observe() then decide(): call it between two ``simulationStep()`` calls.
+        Returns the number of lane-change requests sent."""
+        t = self.sumo.simulation.getTime() if t is None else float(t)
+        self.observe(t)
+        return self.decide(t)
+
+    def broadcast(self) -> dict:
+        """The current broadcast: valid, x_h, x_t [m], v_avg per lane [m/s]."""
+        return {"valid": bool(self.bc[BC_VALID]), "x_head": float(self.bc[BC_HEAD]),
+                "x_tail": float(self.bc[BC_TAIL]), "v_avg": self.bc[BC_SPEEDS:].tolist()}
+
+
+def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next_change,
+                        t: float, step: int = 0, seed: int = 0, broadcast=None,
+                        controlled=None):
+    """One step's lane-change requests of neolane's controller on a state you give it
+    (no SUMO needed): ids (int, 0 = the incident vehicle), lanes, xs [m], vs [m/s] of the
+    vehicles on the road; classes/routes/next_change [s]: arrays indexed by id (codes
+    HUMAN / CAV / INCIDENT, MAIN / RAMP / FAILED). broadcast: a vector from
+    ``neolane.incidents.empty_broadcast`` updated in place (None: no broadcast).
+    Returns a list of (id, target lane), already re-checked front to back."""
+    ids = np.asarray(ids, np.int64)
+    classes = np.asarray(classes, np.int64)
+    n_ids = classes.shape[0]
+    ctrl = (np.ones(n_ids, np.int64) if controlled is None
+            else np.asarray(controlled, np.int64))
+    use_bc = broadcast is not None and spec.incident.kind != "none"
+    bc = broadcast if broadcast is not None else empty_broadcast(spec.road.n_lanes)
+    cp = pack_classes(spec)
+    weights = np.array([[cp[c]["ls"], cp[c]["lp"], cp[c]["ld"], cp[c]["lm"], cp[c]["realign"]]
+                        for c in range(N_CLASSES)], np.float64)
+    out_id = np.zeros(ids.shape[0] + 1, np.int64)
+    out_t = np.zeros(ids.shape[0] + 1, np.int64)
+    n = decide_step(pack_run(spec)[()], weights, use_bc, ids, np.asarray(lanes, np.int64),
+                    np.asarray(xs, np.float64), np.asarray(vs, np.float64), classes,
+                    np.asarray(routes, np.int64), np.asarray(next_change, np.float64),
+                    float(t), int(step), int(seed), bc, ctrl, out_id, out_t)
+    return [(int(out_id[k]), int(out_t[k])) for k in range(n)]
+
+
+# =======================================================================================
+# run_sumo: the engine's runs inside SUMO
+# =======================================================================================
+
+def vtype_xml(spec: RunSpec, vid: str, max_speed: float, emergency_decel: float = 9.0,
+              lc_assertive: float = 1.0) -> str:
+    """A vType with SUMO's IDM set to the spec's table (speedFactor 1, no speed deviation)."""
+    p = spec.idm
+    return (f'    <vType id="{vid}" carFollowModel="IDM" accel="{p.a}" decel="{p.b}" '
+            f'emergencyDecel="{max(emergency_decel, p.b)}" tau="{p.T}" minGap="{p.s0}" '
+            f'maxSpeed="{max_speed}" desiredMaxSpeed="{max_speed}" delta="{p.delta}" '
+            f'stepping="{spec.sim.dt}" length="{p.length}" speedFactor="1" speedDev="0" '
+            f'sigma="0" laneChangeModel="LC2013" lcAssertive="{lc_assertive}"/>')
+
+
+def _types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Path:
+    from neolane.backends import sumo_network as net
+
+    inc = spec.incident
+    lines = ["<routes>", vtype_xml(spec, "human", spec.idm.v0, lc_assertive=lc_assertive),
+             vtype_xml(spec, "cav", spec.idm.v0, lc_assertive=lc_assertive)]
+    if inc.kind == "slow":
+        lines.append(vtype_xml(spec, "incident", inc.speed))
+    elif inc.kind == "stopped":
+        lines.append(vtype_xml(spec, "incident", spec.idm.v0))
+    edges = [e for e, _ in net.main_edges(spec)]
+    lines.append(f'    <route id="through" edges="{" ".join(edges)}"/>')
+    if net.has_ramp_edge(spec):
+        lines.append(f'    <route id="to_ramp" edges="{edges[0]} {net.RAMP_EDGE}"/>')
+    lines.append("</routes>")
+    path = directory / "types.rou.xml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _edge_at(spec: RunSpec, x: float) -> tuple[str, float]:
+    from neolane.backends import sumo_network as net
+
+    edges = net.main_edges(spec)
+    for k in range(len(edges) - 1, -1, -1):
+        if x >= edges[k][1]:
+            return edges[k][0], x - edges[k][1]
+    return edges[0][0], x
+
+
+def run_one(spec: RunSpec, seed: int, *, record: bool = False,
+            lane_change_mode: int = LANE_CHANGE_MODE_NEO,
+            lc_assertive: float = LC_ASSERTIVE, insertion: str = "sumo",
+            execution: str = "changeLane") -> dict:
+    """One run in SUMO. insertion: "sumo" (SUMO inserts each arrival at its time with
+    departPos 0, departSpeed "max") or "engine" (the engine's per-lane queues and
+    insertion-speed rule computed behind the lane's last vehicle extrapolated over the
+    step, the vehicle then added with that departSpeed). lane_change_mode, lc_assertive:
+    SUMO's laneChangeMode of the controlled vehicles and lcAssertive of their vTypes;
+    execution: see :class:`NeoController`.
+    Returns {"metrics": raw row [N_METRICS], "controller": the NeoController,
+    "inserted": list of (id, time of the state it first appears in, lane, class, route),
+    "incident_positions": list of x [m] and "fcd": list of (t, id, lane, x, v) rows (both
+    when ``record``), "arrivals": the schedule}."""
+    from neolane.backends import sumo_network as net
+
+    s = import_sumo()
+    if spec.idm.accel_noise > 0.0:
+        warnings.warn("backend sumo: acceleration noise is not reproduced in SUMO; the run is "
+                      "noise-free (set idm.accel_noise = 0 to silence this)", stacklevel=2)
+    network = net.build_network(spec)
+    tmp = Path(tempfile.mkdtemp(prefix="neolane-sumo-run-"))
+    try:
+        types = _types_file(spec, tmp, lc_assertive)
+        dt = spec.sim.dt
+        steps = n_steps(spec)
+        args = [sumo_binary(), "-n", str(network), "-r", str(types),
+                "--step-length", str(dt), "--step-method.ballistic", "true",
+                "--time-to-teleport", "-1", "--eager-insert", "true",
+                "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
+                "--collision.action", "warn", "--collision.check-junctions", "true",
+                "--seed", str(int(seed) % (2 ** 31)), "--begin", "0",
+                "--end", str(steps * dt + 10 * dt)]
+        s.start(args)
+        try:
+            return _drive(s, spec, seed, steps, record, lane_change_mode, insertion,
+                          execution)
+        finally:
+            s.close()
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+INCIDENT_ID = "incident"
+
+
+def _vid(k: int) -> str:
+    """SUMO id of arrival k (the engine's vehicle id k + 1)."""
+    return f"v{k + 1}"
+
+
+def _engine_insertion(s, spec, arr, classes, queues, released, state, t_new) -> int:
+    """The engine's insertion rule done here: release the arrivals due by t_new into
+    per-lane FIFO queues and add the head of each queue at x = 0 with the engine's
+    insertion speed (``kernel.insert_speed`` behind the lane's last vehicle, as observed
+    before SUMO's move), or keep it waiting. Returns the new released count."""
+    while released < len(arr) and arr.times[released] <= t_new + 1e-9:
+        queues[int(arr.lanes[released])].append(released)
+        released += 1
+    ids, lanes, xs, vs = state
+    p = pack_run(spec)[()]
+    for ln, queue in enumerate(queues):
+        if not queue:
+            continue
+        m = lanes == ln
+        if m.any():
+            j = int(np.argmin(np.where(m, xs, np.inf)))
+            # SUMO inserts after its move: the last vehicle extrapolated at constant speed
+            x_last = float(xs[j]) + float(vs[j]) * spec.sim.dt
+            speed = insert_speed(x_last - spec.idm.length, float(vs[j]), p)
+        else:
+            speed = spec.idm.v0
+        if speed < 0.0:
+            continue
+        k = queue.pop(0)
+        vid = _vid(k)
+        s.vehicle.add(vid, "through", typeID="cav" if classes[vid][0] == CAV else "human",
+                      depart="now", departLane=str(ln), departPos="0",
+                      departSpeed=repr(float(speed)))
+    return released
+
+
+def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool, lc_mode: int,
+           insertion: str = "sumo", execution: str = "changeLane") -> dict:
+    arr = schedule(spec, seed)
+    inc = spec.incident
+    dt = spec.sim.dt
+    if inc.kind != "none":
+        edge, pos = _edge_at(spec, inc.pos)
+        speed = 0.0 if inc.kind == "stopped" else inc.speed
+        s.vehicle.add(INCIDENT_ID, "through", typeID="incident", depart="0",
+                      departLane=str(inc.lane), departPos=repr(pos), departSpeed=repr(speed))
+        if inc.kind == "stopped":
+            s.vehicle.setStop(INCIDENT_ID, edge, pos=pos, laneIndex=inc.lane,
+                              duration=1e9, startPos=max(0.0, pos - 1.0))
+    classes = {}
+    for k in range(len(arr)):
+        vid = _vid(k)
+        cls = int(arr.classes[k])
+        routed = int(arr.routes[k]) == RAMP
+        classes[vid] = (cls, routed)
+        if insertion == "sumo":
+            s.vehicle.add(vid, "through", typeID="cav" if cls == CAV else "human",
+                          depart=repr(float(arr.times[k])), departLane=str(int(arr.lanes[k])),
+                          departPos="0", departSpeed="max")
+    queues = [[] for _ in range(spec.road.n_lanes)]
+    released = 0
+    ctl = NeoController(spec, incident_id=INCIDENT_ID if inc.kind != "none" else None,
+                        classify=lambda vid: classes[vid], sumo=s, seed=seed,
+                        lane_change_mode=lc_mode, execution=execution)
+    out = np.zeros(N_METRICS)
+    inserted, incident_positions, fcd = [], [], []
+    v0 = spec.idm.v0
+    t_end = steps * dt
+    incident_exited = False
+    collisions = 0
+
+    def count(cls, col, amount=1.0):
+        out[cls * N_PER_CLASS + col] += amount
+
+    s.simulationStep()  # SUMO call 0: the initial insertion at t = 0
+    for k in range(steps + 1):
+        t = k * dt  # the state after the step that ended at t
+        for vid in s.simulation.getArrivedIDList():
+            if vid == INCIDENT_ID:
+                incident_exited = True
+                continue
+            i = ctl.index.get(vid)
+            if i is not None and not ctl.done[i]:
+                count(classes[vid][0], EXITED_END)
+        departed = [v for v in s.simulation.getDepartedIDList() if v != INCIDENT_ID]
+        collisions += s.simulation.getCollidingVehiclesNumber()
+        ids, lanes, xs, vs = ctl.observe(t)
+        pos = {int(i): j for j, i in enumerate(ids)}
+        new = np.zeros(0, np.int64)
+        if departed:
+            new = np.array([ctl.index[v] for v in departed], np.int64)
+            for vid, i in zip(departed, new):
+                cls, routed = classes[vid]
+                count(cls, ENTERED)
+                if routed:
+                    count(cls, ROUTED)
+                j = pos.get(int(i))
+                if j is not None and vs[j] < v0 - 1e-6:
+                    out[REDUCED_INSERT] += 1.0
+                inserted.append((vid, t, int(lanes[j]) if j is not None else -1, cls,
+                                 RAMP if routed else MAIN))
+        if k > 0:
+            _speed_sums(out, ctl, ids, vs, new)
+        if record:
+            for jj in range(ids.shape[0]):
+                fcd.append((t, ctl.names[ids[jj]], int(lanes[jj]), float(xs[jj]),
+                            float(vs[jj])))
+            if 0 in pos and inc.kind != "none":
+                incident_positions.append(float(xs[pos[0]]))
+        if incident_exited and spec.sim.stop_when_incident_exits:
+            t_end = t
+            break
+        if k == steps:
+            break
+        ctl.decide(t)
+        if insertion == "engine":
+            released = _engine_insertion(s, spec, arr, classes, queues, released, ctl.state,
+                                         t + dt)
+        s.simulationStep()
+    for c in (HUMAN, CAV):
+        out[c * N_PER_CLASS + LANE_CHANGES] = ctl.lane_changes[c]
+        out[c * N_PER_CLASS + FAILURES] = ctl.failed[c]
+        out[c * N_PER_CLASS + EXITED_RAMP] = ctl.exited_ramp[c]
+    released = int(np.sum(arr.times <= t_end + 1e-9))
+    entered = out[HUMAN * N_PER_CLASS + ENTERED] + out[CAV * N_PER_CLASS + ENTERED]
+    out[T_END] = t_end
+    out[RELEASED] = released
+    out[WAITING] = released - entered
+    out[GUARD] = collisions
+    out[INCIDENT_EXIT] = 1.0 if incident_exited else 0.0
+    return {"metrics": out, "controller": ctl, "inserted": inserted,
+            "incident_positions": incident_positions, "fcd": fcd, "arrivals": arr}
+
+
+def _speed_sums(out, ctl, ids, vs, new) -> None:
+    """Speed sums of the step that just ended: every vehicle on the main road except the
+    incident vehicle and the vehicles inserted in that step."""
+    cls = ctl.cls[ids]
+    keep = (ids != 0) & (cls >= 0) & (ctl.controlled[ids] == 1)
+    if new.shape[0]:
+        keep &= ~np.isin(ids, new)
+    for c in (HUMAN, CAV):
+        m = keep & (cls == c)
+        out[c * N_PER_CLASS + SPEED_SUM] += float(vs[m].sum())
+        out[c * N_PER_CLASS + VEH_STEPS] += float(m.sum())
+
+
+def run_sumo(spec: RunSpec, seeds: list[int], *, insertion: str = "sumo",
+             lc_assertive: float | None = None) -> np.ndarray:
+    """Simulate ``spec`` in SUMO for each seed; the raw metric matrix [len(seeds),
+    layout.N_METRICS] with the engine's column definitions (``metrics.run_metrics`` works
+    on each row). Runs one after the other in this process (libsumo: one at a time)."""
+    import_sumo()
+    if insertion not in ("sumo", "engine"):
+        raise ParamError(f"backend sumo: insertion must be 'sumo' or 'engine', got {insertion!r}")
+    la = LC_ASSERTIVE if lc_assertive is None else lc_assertive
+    rows = [run_one(spec, int(seed), insertion=insertion, lc_assertive=la)["metrics"]
+            for seed in seeds]
+    return np.asarray(rows, np.float64).reshape(len(rows), N_METRICS)

@@ -1,0 +1,1 @@
+"""Validation scripts (run as modules, e.g. ``python -m validation.cross_validate``)."""
