@@ -11,9 +11,9 @@ maxSpeed and desiredMaxSpeed, delta, length, speedFactor 1, no speed deviation; 
 ``stepping`` = dt, i.e. one integration step per simulation step), ``--step-length dt``,
 ``--step-method.ballistic``, ``--time-to-teleport -1``, ``--eager-insert`` (a blocked
 lane does not block the other lanes' insertions: per-lane queues, like the engine).
-Every lane change of a counted vehicle is decided by our controller (the engine's
-compiled ``current_lane_terms`` / ``lane_change_incentive`` / ``target_lane_terms``,
-called from :func:`decide_step`) on the state read from variable subscriptions, and
+Every lane change of a counted vehicle is decided by our controller (the engine's own
+compiled lane-change phase, ``engine.lanechange.lane_change_phase``, called from
+:func:`decide_step`) on the state read from variable subscriptions, and
 requested with ``changeLane``; SUMO's own lane changing is off
 (:data:`LANE_CHANGE_MODE_NEO`). The broadcast reuses ``incidents.detect`` and
 ``incidents.add_noise`` on the engine's lane layout. Acceleration noise is *not*
@@ -39,7 +39,8 @@ from numba import njit
 
 from neolane.arrivals import schedule
 from neolane.engine import n_steps, pack_classes, pack_run
-from neolane.engine.kernel import first_not_ahead, insert_speed
+from neolane.engine.kernel import insert_speed
+from neolane.engine.lanechange import TARGET_LANE, lane_change_phase
 from neolane.engine.layout import (
     CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, HUMAN, INCIDENT,
     INCIDENT_EXIT, LANE_CHANGES, MAIN, N_CLASSES, N_METRICS, N_PER_CLASS, RAMP,
@@ -48,13 +49,9 @@ from neolane.engine.layout import (
 from neolane.incidents import (
     BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, add_noise, detect, empty_broadcast,
 )
-from neolane.models.incentive import lane_change_incentive
-from neolane.models.mobil import current_lane_terms, target_lane_terms
 from neolane.params import ParamError, RunSpec
 
 INF = math.inf
-TARGET_LANE = 0
-"""The off-ramp is reached from lane 0."""
 
 __all__ = ["run_sumo", "run_one", "NeoController", "decide_lane_changes", "decide_step",
            "LANE_CHANGE_MODE_NEO", "import_sumo"]
@@ -103,9 +100,6 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
         order[ln, cnt[ln]] = ids[j]
     for ln in range(nl):
         order[ln, cnt[ln] + 1] = back
-    idm = (p.v0, p.T, p.a, p.b, p.delta, p.s0)
-    road = (L, p.b_safe, p.b_safe_ego, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
-    inc_adj = p.inc_lane + 1 if p.inc_lane + 1 < nl else max(p.inc_lane - 1, 0)
     bc_steps = max(1, int(round(p.bc_period / p.dt)))
     # 1. broadcast
     if use_bc and step % bc_steps == 0:
@@ -119,82 +113,15 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
             add_noise(bc, p.sigma_x, p.sigma_v, seed, step // bc_steps)
         else:
             bc[BC_VALID] = 0.0
-    # 2a. decisions on the state at t
+    # 2. the engine's lane-change phase (decisions, then application with re-check)
     want = np.zeros(cap, np.int64)
     cands = np.empty(n, np.int64)
-    n_cand = 0
-    for ln in range(nl):
-        for k in range(1, cnt[ln] + 1):
-            i = order[ln, k]
-            if controlled[i] == 0 or cls[i] == INCIDENT or t < next_lc[i]:
-                continue
-            xi = x[i]
-            routed = route[i] == RAMP
-            if routed and xi >= p.ramp_pos - p.fail_offset:
-                continue
-            vi = v[i]
-            ci = cls[i]
-            w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3], weights[ci, 4])
-            lead = order[ln, k - 1]
-            fol = order[ln, k + 1]
-            a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
-                                            p.v0, p.T, p.a, p.b, p.delta, p.s0)
-            best = p.threshold
-            best_dir = 0
-            for d in (-1, 1):
-                tl = ln + d
-                if tl < 0 or tl >= nl:
-                    continue
-                pt = first_not_ahead(order, cnt, tl, x, xi)
-                lead2 = order[tl, pt - 1]
-                fol2 = order[tl, pt]
-                bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln],
-                       bc[BC_SPEEDS + tl], bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj])
-                g, safe, _ = lane_change_incentive(
-                    xi, vi, ln, tl, a_c, d_old, x[lead2], v[lead2], x[fol2], v[fol2],
-                    routed, w, bcs, road, idm)
-                if safe and g > best:
-                    best = g
-                    best_dir = d
-            if best_dir != 0:
-                want[i] = best_dir
-                cands[n_cand] = i
-                n_cand += 1
-    # 2b. front to back (equal x: lower lane first), re-checked on the lanes as changed
-    n_out = 0
-    if n_cand > 0:
-        # cands are in lane order, so the stable sort keeps the lower lane first on ties
-        key2 = np.empty(n_cand)
-        for c in range(n_cand):
-            key2[c] = -x[cands[c]]
-        by_pos = np.argsort(key2, kind="mergesort")
-        for c in range(n_cand):
-            i = cands[by_pos[c]]
-            ln = lane[i]
-            tl = ln + want[i]
-            xi = x[i]
-            pt = first_not_ahead(order, cnt, tl, x, xi)
-            lead2 = order[tl, pt - 1]
-            fol2 = order[tl, pt]
-            _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2], v[fol2], L,
-                                           p.b_safe, p.b_safe_ego, p.v0, p.T, p.a, p.b,
-                                           p.delta, p.s0)
-            if not safe:
-                continue
-            k = first_not_ahead(order, cnt, ln, x, xi)
-            while order[ln, k] != i:
-                k += 1
-            for j in range(k, cnt[ln] + 1):
-                order[ln, j] = order[ln, j + 1]
-            cnt[ln] -= 1
-            for j in range(cnt[tl] + 2, pt, -1):
-                order[tl, j] = order[tl, j - 1]
-            order[tl, pt] = i
-            cnt[tl] += 1
-            lane[i] = tl
-            out_id[n_out] = i
-            out_target[n_out] = tl
-            n_out += 1
+    out_from = np.empty(n, np.int64)
+    out_reason = np.empty(n, np.int64)
+    n_out = lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
+                              controlled, t, bc, want, cands, out_id, out_from, out_reason)
+    for c in range(n_out):
+        out_target[c] = lane[out_id[c]]
     return n_out
 
 

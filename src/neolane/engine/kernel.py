@@ -10,8 +10,9 @@ functions costs atomic reference counting in every call.
 
 One step of length dt (the rules are in docs/model.md):
 1. broadcast update (every ``bc_period`` s, when a class uses it);
-2. lane-change decisions of all eligible vehicles on the state at t, then their application
-   front to back, each re-checked for safety against the lanes as already changed;
+2. lane changes (engine/lanechange.py, shared with the SUMO backend): decisions of all
+   eligible vehicles on the state at t, then their application front to back, each
+   re-checked for safety against the lanes as already changed;
 3. IDM accelerations (leader in the new lane) plus noise, ballistic update, overlap guard;
 4. exits at the road end and the off-ramp, off-ramp failures;
 5. insertion at x = 0 of the vehicles whose arrival time has come;
@@ -26,34 +27,16 @@ from numba import njit, prange
 from neolane.engine.layout import (
     CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, HUMAN, INCIDENT,
     INCIDENT_EXIT, INCIDENT_NONE, INCIDENT_STOPPED, LANE_CHANGES, N_PER_CLASS, RAMP,
-    REASON_SPEED, REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
+    REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
 )
-from neolane.incidents import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, add_noise, detect
+from neolane.engine.lanechange import TARGET_LANE, lane_change_phase
+from neolane.incidents import BC_SPEEDS, BC_VALID, add_noise, detect
 from neolane.models.idm import idm_accel
-from neolane.models.incentive import lane_change_incentive
-from neolane.models.mobil import current_lane_terms, target_lane_terms
 from neolane.rng import STREAM_ACCEL, normal
 
 INF = math.inf
 INSERT_SPEED_STEP = 0.5
 """Resolution of the insertion-speed search [m/s]."""
-TARGET_LANE = 0
-"""The off-ramp is reached from lane 0."""
-
-
-@njit(cache=True)
-def first_not_ahead(order, cnt, lane, x, xi):
-    """Index in ``order[lane]`` of the first entry at position <= xi (binary search over
-    1..cnt[lane] + 1; the back sentinel at -inf always qualifies)."""
-    lo = 1
-    hi = cnt[lane] + 1
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if x[order[lane, mid]] > xi:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
 
 
 @njit(cache=True)
@@ -112,10 +95,12 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
     q_head = np.zeros(nl, np.int64)
     q_tail = np.zeros(nl, np.int64)
     cands = np.empty(cap, np.int64)
+    controlled = np.ones(cap, np.int64)
+    lc_id = np.empty(cap, np.int64)
+    lc_from = np.empty(cap, np.int64)
+    lc_reason = np.empty(cap, np.int64)
     bc = np.zeros(BC_SPEEDS + nl)
     sqrt_dt = math.sqrt(dt)
-    idm = (p.v0, p.T, p.a, p.b, p.delta, p.s0)
-    road = (L, p.b_safe, p.b_safe_ego, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
     weights = np.zeros((cp.shape[0], 5))
     for c in range(cp.shape[0]):
         weights[c, 0] = cp[c].ls
@@ -125,7 +110,6 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
         weights[c, 4] = cp[c].realign
     use_bc = p.inc_kind != INCIDENT_NONE and (cp[HUMAN].broadcast + cp[CAV].broadcast) > 0
     bc_steps = max(1, int(round(p.bc_period / dt)))
-    inc_adj = p.inc_lane + 1 if p.inc_lane + 1 < nl else max(p.inc_lane - 1, 0)
 
     for i in range(n_arr):
         cls[i + 1] = arr_cls[i]
@@ -154,110 +138,23 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
                     detect(order, cnt, x, v, 0, p.inc_lane, L, p.queue_speed, p.queue_gap,
                            p.bc_window, p.v0, bc)
                     add_noise(bc, p.sigma_x, p.sigma_v, seed, step // bc_steps)
-            # 2a. lane-change decisions on the state at t
-            n_cand = 0
-            for ln in range(nl):
-                pr = 1
-                pl = 1
-                for k in range(1, cnt[ln] + 1):
-                    i = order[ln, k]
-                    xi = x[i]
-                    if ln > 0:
-                        while x[order[ln - 1, pr]] > xi:
-                            pr += 1
-                    if ln < nl - 1:
-                        while x[order[ln + 1, pl]] > xi:
-                            pl += 1
-                    if cls[i] == INCIDENT or t < next_lc[i]:
-                        continue
-                    routed = route[i] == RAMP
-                    if routed and xi >= p.ramp_pos - p.fail_offset:
-                        continue
-                    vi = v[i]
-                    ci = cls[i]
-                    w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3],
-                         weights[ci, 4])
-                    lead = order[ln, k - 1]
-                    fol = order[ln, k + 1]
-                    a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
-                                                    p.v0, p.T, p.a, p.b, p.delta, p.s0)
-                    best = p.threshold
-                    best_dir = 0
-                    for d in (-1, 1):
-                        tl = ln + d
-                        if tl < 0 or tl >= nl:
-                            continue
-                        pt = pr if d < 0 else pl
-                        lead2 = order[tl, pt - 1]
-                        fol2 = order[tl, pt]
-                        bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln],
-                               bc[BC_SPEEDS + tl], bc[BC_SPEEDS + p.inc_lane],
-                               bc[BC_SPEEDS + inc_adj])
-                        g, safe, _ = lane_change_incentive(
-                            xi, vi, ln, tl, a_c, d_old, x[lead2], v[lead2], x[fol2], v[fol2],
-                            routed, w, bcs, road, idm)
-                        if safe and g > best:
-                            best = g
-                            best_dir = d
-                    if best_dir != 0:
-                        want[i] = best_dir
-                        cands[n_cand] = i
-                        n_cand += 1
-            # 2b. apply front to back, re-checking safety against the lanes as changed
-            if n_cand > 0:
-                by_pos = np.argsort(-x[cands[:n_cand]], kind="mergesort")
-                for c in range(n_cand):
-                    i = cands[by_pos[c]]
-                    ln = lane[i]
-                    tl = ln + want[i]
-                    want[i] = 0
-                    xi = x[i]
-                    pt = first_not_ahead(order, cnt, tl, x, xi)
-                    lead2 = order[tl, pt - 1]
-                    fol2 = order[tl, pt]
-                    _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2],
-                                                   v[fol2], L, p.b_safe, p.b_safe_ego, p.v0,
-                                                   p.T, p.a, p.b, p.delta, p.s0)
-                    if not safe:
-                        continue
-                    k = first_not_ahead(order, cnt, ln, x, xi)
-                    while order[ln, k] != i:
-                        k += 1
-                    reason = REASON_SPEED
-                    if rec_every > 0:  # the logged reason, on the lanes as they are now
-                        ci = cls[i]
-                        lead = order[ln, k - 1]
-                        fol = order[ln, k + 1]
-                        a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol],
-                                                        v[fol], L, p.v0, p.T, p.a, p.b,
-                                                        p.delta, p.s0)
-                        bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln],
-                               bc[BC_SPEEDS + tl], bc[BC_SPEEDS + p.inc_lane],
-                               bc[BC_SPEEDS + inc_adj])
-                        w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3],
-                             weights[ci, 4])
-                        _, _, reason = lane_change_incentive(
-                            xi, v[i], ln, tl, a_c, d_old, x[lead2], v[lead2], x[fol2],
-                            v[fol2], route[i] == RAMP, w, bcs, road, idm)
-                    for j in range(k, cnt[ln] + 1):  # remove (the back sentinel moves up)
-                        order[ln, j] = order[ln, j + 1]
-                    cnt[ln] -= 1
-                    for j in range(cnt[tl] + 2, pt, -1):  # insert at pt
-                        order[tl, j] = order[tl, j - 1]
-                    order[tl, pt] = i
-                    cnt[tl] += 1
-                    lane[i] = tl
-                    next_lc[i] = t + p.cooldown
-                    out[cls[i] * N_PER_CLASS + LANE_CHANGES] += 1.0
-                    if rec_every > 0:
-                        r = lcl_n[0]
-                        lcl[r, 0] = t
-                        lcl[r, 1] = i
-                        lcl[r, 2] = ln
-                        lcl[r, 3] = tl
-                        lcl[r, 4] = xi
-                        lcl[r, 5] = reason
-                        lcl_n[0] = r + 1
+            # 2. lane changes (engine/lanechange.py)
+            n_lc = lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
+                                     controlled, t, bc, want, cands, lc_id, lc_from,
+                                     lc_reason)
+            for c in range(n_lc):
+                i = lc_id[c]
+                next_lc[i] = t + p.cooldown
+                out[cls[i] * N_PER_CLASS + LANE_CHANGES] += 1.0
+                if rec_every > 0:
+                    r = lcl_n[0]
+                    lcl[r, 0] = t
+                    lcl[r, 1] = i
+                    lcl[r, 2] = lc_from[c]
+                    lcl[r, 3] = lane[i]
+                    lcl[r, 4] = x[i]
+                    lcl[r, 5] = lc_reason[c]
+                    lcl_n[0] = r + 1
             # 3. longitudinal update, front to back in each lane
             for ln in range(nl):
                 x_lead_old = INF

@@ -69,7 +69,7 @@ def execute(runs: list[Run], store: Store, jobs: int | None = None, ray_address:
             raise ParamError(f"jobs: must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {jobs}")
         numba.set_num_threads(jobs)
     threads = numba.get_num_threads()
-    size = batch_size or 8 * threads
+    size = batch_size or 32 * threads  # a commit costs a WAL flush (~15 ms): not too many
     batches = _batches(pending, size)
     bar = tqdm(total=len(runs), initial=len(runs) - len(pending), unit="run",
                desc="runs", disable=not progress, smoothing=0.1)

@@ -95,6 +95,10 @@ def _rows(table: dict) -> list[dict]:
     return [dict(zip(names, vals)) for vals in zip(*(table[n] for n in names))]
 
 
+def _group(row):
+    return (row["model"], row["lambda_p"], row["sigma_x"], row["sigma_v"], row["scenario"])
+
+
 def _is(row, model):
     return row["model"] == model["model"] and row["lambda_p"] == model.get("lambda_p", 0.0)
 
@@ -105,7 +109,9 @@ class Results:
     def __init__(self, table: dict):
         self.rows = _rows(table)
         self.base = {}
+        self.groups = {}
         for r in self.rows:
+            self.groups.setdefault(_group(r), []).append(r)
             if _is(r, BASELINE):
                 self.base[(r["scenario"], r["incident"], r["inflow"], r["penetration"],
                            r["seed"])] = r
@@ -114,8 +120,16 @@ class Results:
         """Runs of a model matching ``where`` (noise-free unless sigma_x/sigma_v given)."""
         where.setdefault("sigma_x", 0.0)
         where.setdefault("sigma_v", 0.0)
-        return [r for r in self.rows if _is(r, model)
-                and all(r[k] == v for k, v in where.items())]
+        out = []
+        for key, rows in self.groups.items():
+            if key[:2] != (model["model"], model.get("lambda_p", 0.0)):
+                continue
+            if key[2] != where["sigma_x"] or key[3] != where["sigma_v"]:
+                continue
+            if "scenario" in where and key[4] != where["scenario"]:
+                continue
+            out += [r for r in rows if all(r[k] == v for k, v in where.items())]
+        return out
 
     def gains(self, model, metric: str, **where) -> dict:
         """Paired gain [%] of ``metric`` over the baseline: mean, low, high, n."""

@@ -1,6 +1,6 @@
 """The result store: a DuckDB file with one row per finished run.
 
-Rows are written in one transaction per batch, keyed by the run key (PRIMARY KEY), so an
+Rows are written in one INSERT statement (one transaction) per batch, keyed by the run key (PRIMARY KEY), so an
 interrupted sweep (even ``kill -9``) leaves only whole batches, never partial or duplicate
 rows, and rerunning the same sweep skips every finished run.
 """
@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+
+import numpy as np
 
 from neolane.metrics import metric_names
 from neolane.params import ParamError
@@ -63,20 +65,17 @@ class Store:
         return self.con.execute("SELECT count(*) FROM runs").fetchone()[0]
 
     def insert(self, rows: list[dict]) -> None:
-        """Insert whole rows (dicts with every column) in one transaction."""
+        """Insert whole rows (dicts with every column) in one statement (atomic)."""
         if not rows:
             return
-        marks = "(" + ", ".join("?" for _ in COLUMN_NAMES) + ")"
-        values = [[row[c] for c in COLUMN_NAMES] for row in rows]
-        sql = (f"INSERT INTO runs ({', '.join(chr(34) + c + chr(34) for c in COLUMN_NAMES)}) "
-               f"VALUES {', '.join([marks] * len(rows))} ON CONFLICT DO NOTHING")
-        self.con.execute("BEGIN TRANSACTION")
+        batch = {c: _column([r[c] for r in rows], t) for c, t in COLUMNS}
+        names = ", ".join(f'"{c}"' for c in COLUMN_NAMES)
+        self.con.register("batch", batch)
         try:
-            self.con.execute(sql, [v for row in values for v in row])
-            self.con.execute("COMMIT")
-        except BaseException:
-            self.con.execute("ROLLBACK")
-            raise
+            self.con.execute(f"INSERT INTO runs ({names}) SELECT {names} FROM batch "
+                             "ON CONFLICT DO NOTHING")
+        finally:
+            self.con.unregister("batch")
 
     def table(self, where: str = "TRUE") -> dict:
         """Columns of the rows matching an SQL condition, as lists."""
@@ -98,6 +97,16 @@ class Store:
         path = str(out).replace("'", "''")
         self.con.execute(f"COPY (SELECT * FROM runs ORDER BY key) TO '{path}' {fmt}")
         return out
+
+
+def _column(values: list, sql_type: str) -> np.ndarray:
+    """A NumPy column for DuckDB: floats with NaN for missing (stored as NULL), int64, or
+    objects (strings, None)."""
+    if sql_type == "DOUBLE":
+        return np.array([np.nan if v is None else v for v in values], dtype=np.float64)
+    if sql_type == "BIGINT":
+        return np.array(values, dtype=np.int64)
+    return np.array(values, dtype=object)
 
 
 def row(run, metrics: dict, version: str, engine: str, wall_time: float) -> dict:

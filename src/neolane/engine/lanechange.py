@@ -1,0 +1,146 @@
+"""The lane-change phase of a step, shared by the engine and the SUMO backend.
+
+Decisions of every eligible vehicle on the state at t (the generalised incentive of
+models.incentive, both directions, the better one above the threshold), then their
+application front to back (decreasing x; on equal x the lower lane first), each re-checked
+for safety against the lanes as already changed. Works on the engine's lane layout:
+``order[lane, 1:cnt[lane] + 1]`` vehicle ids by decreasing position between a front
+sentinel (x = +inf) and a back sentinel (x = -inf, v = 0).
+"""
+
+import numpy as np
+from numba import njit
+
+from neolane.codes import INCIDENT, RAMP
+from neolane.incidents import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID
+from neolane.models.incentive import lane_change_incentive
+from neolane.models.mobil import current_lane_terms, target_lane_terms
+
+TARGET_LANE = 0
+"""The off-ramp is reached from lane 0."""
+
+
+@njit(cache=True)
+def first_not_ahead(order, cnt, lane, x, xi):
+    """Index in ``order[lane]`` of the first entry at position <= xi (binary search over
+    1..cnt[lane] + 1; the back sentinel at -inf always qualifies)."""
+    lo = 1
+    hi = cnt[lane] + 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x[order[lane, mid]] > xi:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
+def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
+                      bc, want, cands, out_id, out_from, out_reason):
+    """Decide and apply this step's lane changes; returns how many were applied.
+
+    p: RUN_DTYPE record; weights [3, 5]: (lambda_s, lambda_p, lambda_d, lambda_m, realign)
+    per class; x [m], v [m/s], lane, cls, route, next_lc [s] (earliest next change),
+    controlled (0: never decided here) indexed by vehicle id; t [s]; bc: the broadcast.
+    order, cnt and lane are updated in place. The applied changes, in application order,
+    are written to out_id, out_from (the lane left) and out_reason (models.incentive's
+    dominant term, on the lanes as they were when the change was applied); want and cands
+    are scratch arrays (size >= number of ids, want all zero).
+    """
+    nl = p.n_lanes
+    L = p.veh_len
+    idm = (p.v0, p.T, p.a, p.b, p.delta, p.s0)
+    road = (L, p.b_safe, p.b_safe_ego, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
+    inc_adj = p.inc_lane + 1 if p.inc_lane + 1 < nl else max(p.inc_lane - 1, 0)
+    n_cand = 0
+    for ln in range(nl):
+        pr = 1
+        pl = 1
+        for k in range(1, cnt[ln] + 1):
+            i = order[ln, k]
+            xi = x[i]
+            if ln > 0:
+                while x[order[ln - 1, pr]] > xi:
+                    pr += 1
+            if ln < nl - 1:
+                while x[order[ln + 1, pl]] > xi:
+                    pl += 1
+            if controlled[i] == 0 or cls[i] == INCIDENT or t < next_lc[i]:
+                continue
+            routed = route[i] == RAMP
+            if routed and xi >= p.ramp_pos - p.fail_offset:
+                continue
+            vi = v[i]
+            ci = cls[i]
+            w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3], weights[ci, 4])
+            lead = order[ln, k - 1]
+            fol = order[ln, k + 1]
+            a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
+                                            p.v0, p.T, p.a, p.b, p.delta, p.s0)
+            best = p.threshold
+            best_dir = 0
+            for d in (-1, 1):
+                tl = ln + d
+                if tl < 0 or tl >= nl:
+                    continue
+                pt = pr if d < 0 else pl
+                lead2 = order[tl, pt - 1]
+                fol2 = order[tl, pt]
+                bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln],
+                       bc[BC_SPEEDS + tl], bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj])
+                g, safe, _ = lane_change_incentive(
+                    xi, vi, ln, tl, a_c, d_old, x[lead2], v[lead2], x[fol2], v[fol2],
+                    routed, w, bcs, road, idm)
+                if safe and g > best:
+                    best = g
+                    best_dir = d
+            if best_dir != 0:
+                want[i] = best_dir
+                cands[n_cand] = i
+                n_cand += 1
+    if n_cand == 0:
+        return 0
+    n_out = 0
+    by_pos = np.argsort(-x[cands[:n_cand]], kind="mergesort")  # stable: lower lane first
+    for c in range(n_cand):
+        i = cands[by_pos[c]]
+        ln = lane[i]
+        tl = ln + want[i]
+        want[i] = 0
+        xi = x[i]
+        pt = first_not_ahead(order, cnt, tl, x, xi)
+        lead2 = order[tl, pt - 1]
+        fol2 = order[tl, pt]
+        _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2], v[fol2], L,
+                                       p.b_safe, p.b_safe_ego, p.v0, p.T, p.a, p.b, p.delta,
+                                       p.s0)
+        if not safe:
+            continue
+        k = first_not_ahead(order, cnt, ln, x, xi)
+        while order[ln, k] != i:
+            k += 1
+        ci = cls[i]
+        lead = order[ln, k - 1]
+        fol = order[ln, k + 1]
+        a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol], v[fol], L, p.v0,
+                                        p.T, p.a, p.b, p.delta, p.s0)
+        bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl],
+               bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj])
+        w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3], weights[ci, 4])
+        _, _, reason = lane_change_incentive(xi, v[i], ln, tl, a_c, d_old, x[lead2], v[lead2],
+                                             x[fol2], v[fol2], route[i] == RAMP, w, bcs, road,
+                                             idm)
+        for j in range(k, cnt[ln] + 1):  # remove (the back sentinel moves up)
+            order[ln, j] = order[ln, j + 1]
+        cnt[ln] -= 1
+        for j in range(cnt[tl] + 2, pt, -1):  # insert at pt
+            order[tl, j] = order[tl, j - 1]
+        order[tl, pt] = i
+        cnt[tl] += 1
+        lane[i] = tl
+        out_id[n_out] = i
+        out_from[n_out] = ln
+        out_reason[n_out] = reason
+        n_out += 1
+    return n_out
