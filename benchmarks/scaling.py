@@ -3,7 +3,8 @@
     python -m benchmarks.scaling [--plot docs/figures/scaling.png]
 
 Roads of growing length and lane count at 1200 veh/h/lane with NEO CAVs at 20% and a
-stopped incident; one thread; the horizon lets the road fill before most of the run.
+stopped incident; one thread, best of 3; the horizon lets the road fill before most of
+the run.
 """
 
 from __future__ import annotations
@@ -41,9 +42,11 @@ def main() -> None:
     print(f"{'length [m]':>10} {'lanes':>5} {'mean veh':>9} {'veh-steps':>11} {'ns/veh-step':>12}")
     for length, lanes in ROADS:
         spec = case(length, lanes)
-        t0 = time.perf_counter()
-        raw = engine.simulate([spec], [1])
-        wall = time.perf_counter() - t0
+        wall = float("inf")
+        for _ in range(3):  # best of 3: the machine's timing noise is one-sided
+            t0 = time.perf_counter()
+            raw = engine.simulate([spec], [1])
+            wall = min(wall, time.perf_counter() - t0)
         vs = vehicle_steps(raw)
         mean_veh = vs / round(spec.sim.horizon / spec.sim.dt)
         rows.append((mean_veh, 1e9 * wall / vs))
