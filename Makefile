@@ -27,8 +27,11 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed-dev
 	$(BIN)/python -m pytest
 
-bench: $(VENV)/.installed
+bench: $(VENV)/.installed-dev
 	$(BIN)/python -m benchmarks.engine_throughput
+	$(BIN)/python -m benchmarks.vs_sumo
+	$(BIN)/python -m benchmarks.scaling --plot docs/figures/scaling.png
+	$(BIN)/python -m benchmarks.startup
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis
