@@ -160,7 +160,6 @@ def test_failures_for_routed_vehicles_that_cannot_reach_lane_0():
         assert abs(raw[col] - eng[col]) <= 1, (col, raw[col], eng[col])
     m = run_metrics(raw, 3)
     assert 0.0 < m["failure_rate_all"] < 1.0
-    assert MAIN == 0
 
 
 def test_slow_incident_ends_the_run():

@@ -34,7 +34,7 @@ def _add_run_parser(sub) -> None:
         description="Simulate a scenario for N seeds with the fast engine and print every "
                     "metric (mean and 95%% interval over seeds) for all vehicles, humans and "
                     "CAVs. Units are SI; see docs/model.md for every definition.")
-    p.add_argument("scenario", nargs="?", choices=None,
+    p.add_argument("scenario", nargs="?",
                    help=f"scenario: {', '.join(scenarios.SCENARIOS)} (or from --config)")
     p.add_argument("--config", metavar="FILE.toml",
                    help="read settings from a TOML file (option names as keys, parameter "
