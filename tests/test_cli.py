@@ -119,3 +119,8 @@ def test_backend_choice_is_validated(capsys):
     assert "backend: must be one of engine, sumo" in capsys.readouterr().err
     assert main(["run", "discretionary", "--backend", "sumo", "--plot", "x.png"]) == 2
     assert "plot: only with --backend engine" in capsys.readouterr().err
+
+
+def test_horizon_must_be_whole_steps(capsys):
+    assert main(["run", "discretionary", "--horizon", "100.1"]) == 2
+    assert "horizon: must be a whole number of steps" in capsys.readouterr().err

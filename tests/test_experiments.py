@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from neolane.cli import main
@@ -161,3 +162,52 @@ def test_reproduce_end_to_end_reduced(tmp_path, capsys):
     rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) - 1 == len(paper.runs(n_runs=2, horizon=120.0))
     assert "already stored" in capsys.readouterr().out
+
+
+def test_sweep_sections_and_stored_columns_follow_the_spec(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('name = "s"\nruns = 2\n[base]\nscenario = "discretionary"\n'
+                   'incident = "slow"\nhorizon = 30.0\n[base.lc]\ncooldown = 5.0\n'
+                   '[base.demand]\ninflow = 1400.0\n[grid]\npenetration = [0.0, 0.5]\n')
+    _, runs = load_sweep(str(cfg))
+    assert {r.spec.lc.cooldown for r in runs} == {5.0}
+    with Store(tmp_path / "s.duckdb") as store:
+        execute(runs, store, progress=False)
+        table = store.table()
+    assert set(table["inflow"]) == {1400.0}  # the simulated value, not the default setting
+    assert sorted(set(table["penetration"])) == [0.0, 0.5]
+
+
+def test_store_with_other_columns_is_refused(tmp_path):
+    import duckdb
+
+    con = duckdb.connect(str(tmp_path / "old.duckdb"))
+    con.execute("CREATE TABLE runs (key VARCHAR PRIMARY KEY, seed BIGINT)")
+    con.close()
+    with pytest.raises(ParamError, match="written with other columns"):
+        Store(tmp_path / "old.duckdb")
+
+
+def test_gains_are_averaged_per_seed_over_pooled_strata():
+    rows = []
+    for seed in range(4):
+        for q in (800.0, 1400.0):
+            for model, lp, v in (("human", 0.0, 10.0), ("neo", 1.0, 11.0 + seed)):
+                rows.append({"scenario": "discretionary", "incident": "slow", "inflow": q,
+                             "penetration": 0.2, "seed": seed, "model": model, "lambda_p": lp,
+                             "sigma_x": 0.0, "sigma_v": 0.0, "avg_speed_all": v})
+    res = paper.Results({k: [r[k] for r in rows] for k in rows[0]})
+    g = res.gains({"model": "neo", "lambda_p": 1.0}, "avg_speed_all", scenario="discretionary")
+    # 4 seeds (not 8 runs): gains 10, 20, 30, 40 %
+    assert g["n"] == 4 and g["mean"] == pytest.approx(25.0)
+    half = 3.182 * np.std([10, 20, 30, 40], ddof=1) / 2
+    assert g["high"] - g["mean"] == pytest.approx(half)
+
+
+def test_report_judges_only_the_experiments_run(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--runs", "2", "--horizon", "60", "--experiments", "params",
+                 "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    assert text.count("| **") == 3
+    assert not (out / "fig3_mandatory.png").exists()

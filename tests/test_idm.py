@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from neolane.models.idm import idm_accel, idm_free
+from neolane.models.idm import idm_accel
 
 P = dict(v0=20.0, T=1.2, a=1.5, b=2.0, delta=4.0, s0=2.0)
 SQRT_AB = math.sqrt(3.0)
@@ -17,7 +17,6 @@ def f(gap, v, vl, **kw):
 
 def test_free_road_value():
     # a [1 - (10/20)^4] = 1.5 * (1 - 0.0625)
-    assert idm_free(10.0, 20.0, 1.5, 4.0) == pytest.approx(1.40625, abs=1e-12)
     assert f(math.inf, 10.0, 0.0) == pytest.approx(1.40625, abs=1e-12)
 
 

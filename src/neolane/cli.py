@@ -218,9 +218,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _execute(runs, store_path: Path, args) -> int:
+    import numba
+
     from neolane.experiments.executor import Interrupted, execute
     from neolane.experiments.store import Store
 
+    cores = numba.config.NUMBA_NUM_THREADS
+    if args.jobs is not None and not 1 <= args.jobs <= cores:
+        raise ParamError(f"jobs: must be in [1, {cores}], got {args.jobs}")
     with Store(store_path) as store:
         try:
             n = execute(runs, store, jobs=args.jobs, ray_address=args.ray,
@@ -254,7 +259,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     keys = {r.key for r in runs}
     with Store(store_path) as store:
         table = store.table()
-        store.export(out / "runs.csv")
+        store.export(out / "runs.csv", keys)
     mask = [k in keys for k in table["key"]]
     table = {c: [v for v, m in zip(vals, mask) if m] for c, vals in table.items()}
     res = paper.Results(table)

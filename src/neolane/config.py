@@ -55,7 +55,8 @@ OPTIONS = (
            "(.csv or .parquet; FCD columns time,id,lane,pos,speed,accel,class,route) and its "
            "lane changes to FILE_lanechanges.csv"),
     Option("record_every", float, 1.0, "trajectory sampling period [s] (default: 1)"),
-    Option("plot", str, None, "draw the first seed's time-space diagram to FILE (.png/.svg)"),
+    Option("plot", str, None, "draw the first seed's time-space diagram to FILE "
+           "(.png, .svg or .pdf)"),
     Option("json", bool, False, "print the results as JSON instead of a table"),
     Option("backend", str, "engine", "simulator: engine (the compiled engine) or sumo (Eclipse "
            "SUMO through libsumo with the same controller; pip install 'neolane[sumo]'; "

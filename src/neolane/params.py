@@ -27,6 +27,12 @@ def _check(name: str, value: float, lo: float = -math.inf, hi: float = math.inf,
         raise ParamError(f"{name}: must be in {left}{lo:g}, {hi:g}{right}, got {value!r}")
 
 
+def _is_multiple(value: float, step: float) -> bool:
+    """value is a positive whole multiple of step (to 1e-9 relative)."""
+    n = round(value / step)
+    return n >= 1 and abs(n * step - value) <= 1e-9 * max(1.0, value)
+
+
 @dataclass(frozen=True)
 class Road:
     """A straight highway; lane 0 is the rightmost.
@@ -103,7 +109,7 @@ class LaneChangeParams:
     """Shared lane-change constants (MOBIL and the NEO mandatory geometry).
 
     threshold: switching threshold da_th [m/s2]. b_safe: largest deceleration the new
-    follower (and the changer itself) may be forced to [m/s2], positive. cooldown: time
+    follower may be forced to [m/s2], positive (the changer too with ego_check). cooldown: time
     after a change before the next one [s]. anneal_distance: routed vehicles scale
     lambda_s linearly from 1 at ramp_pos - anneal_distance to 0 at ramp_pos [m].
     x_safe: safe lane-changing distance between mandatory virtual vehicles [m].
@@ -222,6 +228,9 @@ class SimParams:
         _check("horizon", self.horizon, 0.0, 1e6, lo_open=True)
         if self.horizon / self.dt > 5e7:
             raise ParamError(f"horizon: at most 5e7 steps of dt, got {self.horizon / self.dt:g}")
+        if not _is_multiple(self.horizon, self.dt):
+            raise ParamError(f"horizon: must be a whole number of steps dt = {self.dt:g} s, "
+                             f"got {self.horizon:g} s")
 
 
 @dataclass(frozen=True)
@@ -245,6 +254,9 @@ class RunSpec:
                 raise ParamError(f"incident.lane: must be in [0, {self.road.n_lanes - 1}], got {inc.lane}")
             if inc.pos >= self.road.length:
                 raise ParamError(f"incident.pos: must be in [0, {self.road.length:g}), got {inc.pos:g}")
+        if not _is_multiple(self.detection.period, self.sim.dt):
+            raise ParamError(f"detection.period: must be a whole number of steps dt = "
+                             f"{self.sim.dt:g} s, got {self.detection.period:g} s")
         if self.demand.routed_share > 0 and self.road.ramp_pos is None:
             raise ParamError("routed_share: must be 0 on a road without an off-ramp (road.ramp_pos)")
 

@@ -358,7 +358,7 @@ def change_reason(term_s: float, term_m: float, term_d: float) -> int:
 def may_change(spec: RunSpec, veh: Vehicle, t: float) -> bool:
     """Eligible for a lane change at time t [s]: not the incident vehicle, cooldown
     elapsed, and not a routed vehicle past ramp_pos - fail_offset (committed)."""
-    if veh.cls == INCIDENT or t < veh.next_change:
+    if veh.cls == INCIDENT or t < veh.next_change - 1e-9:
         return False
     if veh.route == RAMP and veh.x >= spec.road.ramp_pos - spec.road.fail_offset:
         return False

@@ -32,7 +32,6 @@ def pack_run(spec: RunSpec) -> np.ndarray:
     road, idm, lc, inc, det = spec.road, spec.idm, spec.lc, spec.incident, spec.detection
     r["length"] = road.length
     r["n_lanes"] = road.n_lanes
-    r["has_ramp"] = road.ramp_pos is not None
     r["ramp_pos"] = road.ramp_pos if road.ramp_pos is not None else np.inf
     r["fail_offset"] = road.fail_offset
     r["veh_len"] = idm.length

@@ -66,7 +66,8 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
             if ln < nl - 1:
                 while x[order[ln + 1, pl]] > xi:
                     pl += 1
-            if controlled[i] == 0 or cls[i] == INCIDENT or t < next_lc[i]:
+            # cooldown over from next_lc on (to 1e-9 s: t = step * dt is rounded)
+            if controlled[i] == 0 or cls[i] == INCIDENT or t < next_lc[i] - 1e-9:
                 continue
             routed = route[i] == RAMP
             if routed and xi >= p.ramp_pos - p.fail_offset:

@@ -15,7 +15,7 @@ INCIDENT_NONE, INCIDENT_STOPPED, INCIDENT_SLOW = 0, 1, 2
 
 
 RUN_DTYPE = np.dtype([
-    ("length", "f8"), ("n_lanes", "i8"), ("ramp_pos", "f8"), ("has_ramp", "i8"),
+    ("length", "f8"), ("n_lanes", "i8"), ("ramp_pos", "f8"),
     ("fail_offset", "f8"), ("veh_len", "f8"),
     ("v0", "f8"), ("T", "f8"), ("a", "f8"), ("b", "f8"), ("delta", "f8"), ("s0", "f8"),
     ("noise", "f8"),

@@ -113,17 +113,16 @@ def mandatory(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     table = [["penetration", "model", "avg speed all [m/s]", "failure all", "failure humans",
               "failure CAVs"]]
-    series = (("human-only", BASELINE, "avg_speed_all", "failure_rate_all", "tab:gray", "-"),
-              ("NEO: all", MANDATORY_NEO, "avg_speed_all", "failure_rate_all", "tab:red", "-"),
-              ("NEO: humans", MANDATORY_NEO, "avg_speed_human", "failure_rate_human",
-               "tab:orange", "--"),
-              ("NEO: CAVs", MANDATORY_NEO, "avg_speed_cav", "failure_rate_cav", "tab:purple",
-               ":"))
-    for k, (label, model, speed, fail, color, _) in enumerate(series):
-        for ax, metric in ((axes[0], speed), (axes[1], fail)):
-            stats = [res.level(model, metric, scenario="mandatory", penetration=p)
-                     for p in PENETRATIONS]
-            _errorbar(ax, PENETRATIONS, stats, label, color, offset=(k - 1.5) * 0.006)
+    series = (("human-only", BASELINE, "all", "tab:gray"),
+              ("NEO: all", MANDATORY_NEO, "all", "tab:red"),
+              ("NEO: humans", MANDATORY_NEO, "human", "tab:orange"),
+              ("NEO: CAVs", MANDATORY_NEO, "cav", "tab:purple"))
+    for k, (label, model, group, color) in enumerate(series):
+        kw = dict(scenario="mandatory")
+        speed = [res.level(model, f"avg_speed_{group}", penetration=p, **kw) for p in PENETRATIONS]
+        fail = [res.failure_rate(model, group, penetration=p, **kw) for p in PENETRATIONS]
+        _errorbar(axes[0], PENETRATIONS, speed, label, color, offset=(k - 1.5) * 0.006)
+        _errorbar(axes[1], PENETRATIONS, fail, label, color, offset=(k - 1.5) * 0.006)
     axes[0].set_ylabel("average speed [m/s]")
     axes[1].set_ylabel("off-ramp failure rate [-]")
     for ax in axes:
@@ -131,14 +130,13 @@ def mandatory(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
         ax.legend(fontsize=8)
     axes[0].set_title("average speed")
     axes[1].set_title("off-ramp failure rate")
-    fig.suptitle("Mandatory overtaking (averaged over inflows; 95% CI)")
+    fig.suptitle("Mandatory overtaking (averaged over inflows; 95% CI over seeds)")
     for p in PENETRATIONS:
         for label, model in (("human-only", BASELINE), ("NEO", MANDATORY_NEO)):
             kw = dict(scenario="mandatory", penetration=p)
             table.append([f"{p:g}", label, _fmt(res.level(model, "avg_speed_all", **kw)),
-                          _fmt(res.level(model, "failure_rate_all", **kw)),
-                          _fmt(res.level(model, "failure_rate_human", **kw)),
-                          _fmt(res.level(model, "failure_rate_cav", **kw))])
+                          *(_fmt(res.failure_rate(model, g, **kw))
+                            for g in ("all", "human", "cav"))])
     return _save(fig, out, "fig3_mandatory"), table
 
 
@@ -165,10 +163,9 @@ def detection(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
                                       **kw) for sx, sv in combos], "all vehicles", "tab:red")
     axes[1].set_ylabel("average speed [m/s]")
     axes[1].set_title("mandatory, NEO: average speed")
-    for metric, name, color in (("failure_rate_cav", "CAVs", "tab:purple"),
-                                ("failure_rate_human", "humans", "tab:orange")):
-        _errorbar(axes[2], xs, [res.level(MANDATORY_NEO, metric, sigma_x=sx, sigma_v=sv, **kw)
-                                for sx, sv in combos], name, color)
+    for group, name, color in (("cav", "CAVs", "tab:purple"), ("human", "humans", "tab:orange")):
+        _errorbar(axes[2], xs, [res.failure_rate(MANDATORY_NEO, group, sigma_x=sx, sigma_v=sv,
+                                                 **kw) for sx, sv in combos], name, color)
     axes[2].set_ylabel("off-ramp failure rate [-]")
     axes[2].set_title("mandatory, NEO: failure rate")
     for ax in axes:
@@ -183,8 +180,8 @@ def detection(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
         table.append([f"{sx:g}", f"{sv:g}", _fmt(res.gains(neo, "avg_speed_all", **d)),
                       _fmt(res.gains(neo, "avg_speed_cav", **d)),
                       _fmt(res.level(MANDATORY_NEO, "avg_speed_all", **m)),
-                      _fmt(res.level(MANDATORY_NEO, "failure_rate_cav", **m)),
-                      _fmt(res.level(MANDATORY_NEO, "failure_rate_human", **m))])
+                      _fmt(res.failure_rate(MANDATORY_NEO, "cav", **m)),
+                      _fmt(res.failure_rate(MANDATORY_NEO, "human", **m))])
     return _save(fig, out, "fig4_detection"), table
 
 

@@ -35,14 +35,15 @@ def run_key(spec: RunSpec, seed: int) -> str:
 
 
 def make_run(settings: dict, seed: int) -> Run:
-    """Resolve a settings dict (RUN_SETTINGS keys, plus optional 'overrides') to a Run."""
-    unknown = set(settings) - set(RUN_SETTINGS) - {"overrides"}
+    """Resolve a settings dict to a Run: RUN_SETTINGS keys, and parameter sections as
+    tables (``{"idm": {"T": 1.5}}``, as in a config file)."""
+    plain = {k: v for k, v in settings.items() if not isinstance(v, dict)}
+    sections = {k: v for k, v in settings.items() if isinstance(v, dict)}
+    unknown = (set(plain) - set(RUN_SETTINGS)) | (set(sections) - set(config.SECTIONS))
     if unknown:
         raise ParamError(f"{sorted(unknown)[0]}: unknown sweep field (allowed: "
-                         f"{', '.join(RUN_SETTINGS)})")
-    merged = config.merge(config.defaults(), {k: v for k, v in settings.items()
-                                              if k != "overrides"})
-    merged = config.merge(merged, settings.get("overrides", {}))
+                         f"{', '.join(RUN_SETTINGS)}, and tables {', '.join(config.SECTIONS)})")
+    merged = config.merge(config.merge(config.defaults(), plain), sections)
     spec = config.resolve(merged)
     clean = {k: merged[k] for k in RUN_SETTINGS}
     return Run(run_key(spec, seed), clean, spec, seed)

@@ -5,9 +5,12 @@ Baseline: every vehicle drives the human model (``model = "human"``) with the sa
 hence the same arrivals, lanes, routes and noise (common random numbers), and the same
 penetration, so the vehicles labelled CAV are the same vehicles in both runs. A gain is
 the paired difference 100 (v_model - v_baseline) / v_baseline [%] per seed; its interval
-is the t-interval over all pairs of the point (pooled over inflows / incidents where the
-paper averages over them). Pairing is valid because both runs of a pair share every random
-input; the runs diverge only through the models' different lane changes.
+is the t-interval over seeds: where the paper averages over inflows / incidents /
+penetrations, each seed's gains are averaged over those strata first (the strata of one
+seed share its random inputs, so seeds, not runs, are the independent replicates).
+Pairing is valid because both runs of a pair share every random input; the runs diverge
+only through the models' different lane changes. Failure rates are ratios of sums per seed
+(failures / (failures + ramp exits)), never means of per-run ratios.
 """
 
 from __future__ import annotations
@@ -132,18 +135,42 @@ class Results:
         return out
 
     def gains(self, model, metric: str, **where) -> dict:
-        """Paired gain [%] of ``metric`` over the baseline: mean, low, high, n."""
-        values = []
+        """Paired gain [%] of ``metric`` over the baseline: mean, low, high, n (seeds).
+
+        Each seed's gains are first averaged over the strata the point pools (inflows,
+        incidents, penetrations): runs of one seed share their random inputs across
+        strata, so the independent replicates are the seeds, not the runs.
+        """
+        per_seed = {}
         for r in self.select(model, **where):
             b = self.base.get((r["scenario"], r["incident"], r["inflow"], r["penetration"],
                                r["seed"]))
             if b is not None and r[metric] is not None and b[metric]:
-                values.append(100.0 * (r[metric] - b[metric]) / b[metric])
-        mean, low, high, n = mean_ci(values)
-        return {"mean": mean, "low": low, "high": high, "n": n}
+                per_seed.setdefault(r["seed"], []).append(
+                    100.0 * (r[metric] - b[metric]) / b[metric])
+        return _over_seeds({s: sum(v) / len(v) for s, v in per_seed.items()})
 
     def level(self, model, metric: str, **where) -> dict:
-        """Mean and 95% interval of a metric over the selected runs."""
-        vals = [r[metric] for r in self.select(model, **where) if r[metric] is not None]
-        mean, low, high, n = mean_ci(vals)
-        return {"mean": mean, "low": low, "high": high, "n": n}
+        """Mean and 95% interval of a metric: per-seed means over the pooled strata, then
+        the t-interval over seeds."""
+        per_seed = {}
+        for r in self.select(model, **where):
+            if r[metric] is not None:
+                per_seed.setdefault(r["seed"], []).append(r[metric])
+        return _over_seeds({s: sum(v) / len(v) for s, v in per_seed.items()})
+
+    def failure_rate(self, model, group: str, **where) -> dict:
+        """Off-ramp failure rate of a vehicle group ('all', 'human', 'cav'): per seed the
+        ratio of sums failures / (failures + ramp exits) over the pooled runs (a run with
+        few routed vehicles weighs little), then the t-interval over seeds."""
+        fails, done = {}, {}
+        for r in self.select(model, **where):
+            f, e = r[f"failures_{group}"], r[f"exited_ramp_{group}"]
+            fails[r["seed"]] = fails.get(r["seed"], 0.0) + f
+            done[r["seed"]] = done.get(r["seed"], 0.0) + f + e
+        return _over_seeds({s: fails[s] / done[s] for s in fails if done[s] > 0})
+
+
+def _over_seeds(values: dict) -> dict:
+    mean, low, high, n = mean_ci(list(values.values()))
+    return {"mean": mean, "low": low, "high": high, "n": n}

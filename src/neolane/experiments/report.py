@@ -7,8 +7,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from neolane.experiments.paper import (
-    BASELINE, BASE_PENETRATION, CAV_MODELS, MANDATORY_NEO, PENETRATIONS, SIGMA_V, SIGMA_X,
-    Results,
+    BASELINE, BASE_PENETRATION, CAV_MODELS, EXPERIMENTS, MANDATORY_NEO, PENETRATIONS, SIGMA_V,
+    SIGMA_X, Results,
 )
 
 ALT, NEO0, NEO1 = (CAV_MODELS[k] for k in CAV_MODELS)
@@ -26,6 +26,10 @@ def _g(s):
     return f"{s['mean']:+.2f}% [{s['low']:+.2f}, {s['high']:+.2f}]" if s["n"] > 1 else "n/a"
 
 
+def _r(s):
+    return f"{s['mean']:.3f} [{s['low']:.3f}, {s['high']:.3f}]" if s["n"] > 1 else "n/a"
+
+
 def _verdict(ok: list[bool]) -> str:
     if all(ok):
         return "holds"
@@ -34,8 +38,21 @@ def _verdict(ok: list[bool]) -> str:
     return "mixed"
 
 
-def findings(res: Results) -> list[tuple[str, str, str]]:
-    """(paper's finding, verdict, our numbers) for each finding."""
+def findings(res: Results, experiments=EXPERIMENTS) -> list[tuple[str, str, str]]:
+    """(paper's finding, verdict, our numbers) for each finding whose experiment ran."""
+    out = []
+    if "params" in experiments:
+        out += _parameter_findings(res)
+    if "penetration" in experiments:
+        out += _penetration_findings(res)
+    if "mandatory" in experiments:
+        out += _mandatory_findings(res)
+    if "detection" in experiments:
+        out += _detection_findings(res)
+    return out
+
+
+def _parameter_findings(res: Results) -> list[tuple[str, str, str]]:
     out = []
     d = dict(scenario="discretionary", penetration=BASE_PENETRATION)
     per_inc = {inc: {name: (res.gains(m, "avg_speed_all", incident=inc, **d),
@@ -65,7 +82,11 @@ def findings(res: Results) -> list[tuple[str, str, str]]:
                   < abs(v["alt"][1]["mean"] - v["alt"][0]["mean"]))
     out.append(("NEO (λp = 1) gives total gains at least as high as Altruistic MOBIL, more "
                 "balanced between CAVs and all vehicles", _verdict(ok), nums("neo1")))
+    return out
 
+
+def _penetration_findings(res: Results) -> list[tuple[str, str, str]]:
+    out = []
     pen = {name: [res.gains(m, "avg_speed_all", scenario="discretionary", penetration=p)
                   for p in PENETRATIONS] for name, m in CAV_MODELS.items()}
     best = [pen["NEO (λp = 1)"][i]["mean"] >= max(pen[n][i]["mean"] for n in pen)
@@ -77,25 +98,34 @@ def findings(res: Results) -> list[tuple[str, str, str]]:
                 + ", ".join(f"{p:g}: {s['mean']:+.2f}%" for p, s in
                             zip(PENETRATIONS, pen["NEO (λp = 1)"]))
                 + f"; best at {sum(best)}/{len(best)} rates"))
+    return out
 
+
+def _mandatory_findings(res: Results) -> list[tuple[str, str, str]]:
+    out = []
     m = dict(scenario="mandatory")
-    cav_fail = res.level(MANDATORY_NEO, "failure_rate_cav", **m)
-    hum_fail = res.level(BASELINE, "failure_rate_all", **m)
+    cav_fail = res.failure_rate(MANDATORY_NEO, "cav", **m)
+    same_as_humans = res.failure_rate(BASELINE, "cav", **m)  # the same vehicles, driven human
     speed_gain = res.gains(MANDATORY_NEO, "avg_speed_all", **m)
-    ok = [cav_fail["mean"] < 0.5 * hum_fail["mean"], speed_gain["mean"] > -5.0]
+    ok = [cav_fail["mean"] < 0.5 * same_as_humans["mean"], speed_gain["mean"] > -5.0]
     out.append(("Mandatory NEO cuts the CAVs' off-ramp failure rate far (here: by more than "
-                "half) below the human-only rate, at a minor (< 5%) cost in average speed",
-                _verdict(ok),
-                f"CAV failure rate (NEO runs) {cav_fail['mean']:.3f}, human-only failure rate "
-                f"{hum_fail['mean']:.3f}; average speed change {_g(speed_gain)}"))
+                "half) below the rate of the same vehicles driven by humans, at a minor (< 5%) "
+                "cost in average speed", _verdict(ok),
+                f"failure rate of the CAVs {_r(cav_fail)} with NEO, {_r(same_as_humans)} when "
+                f"human-driven; average speed change {_g(speed_gain)} (all penetrations)"))
+    return out
 
+
+def _detection_findings(res: Results) -> list[tuple[str, str, str]]:
+    out = []
+    d = dict(scenario="discretionary", penetration=BASE_PENETRATION)
     neo1 = CAV_MODELS["NEO (λp = 1)"]
     clean = res.gains(neo1, "avg_speed_all", sigma_x=0.0, sigma_v=0.0, **d)
     noisy = res.gains(neo1, "avg_speed_all", sigma_x=max(SIGMA_X), sigma_v=max(SIGMA_V), **d)
     md = dict(scenario="mandatory", penetration=BASE_PENETRATION)
-    f0 = res.level(MANDATORY_NEO, "failure_rate_cav", sigma_x=0.0, sigma_v=0.0, **md)
-    f1 = res.level(MANDATORY_NEO, "failure_rate_cav", sigma_x=max(SIGMA_X),
-                   sigma_v=max(SIGMA_V), **md)
+    f0 = res.failure_rate(MANDATORY_NEO, "cav", sigma_x=0.0, sigma_v=0.0, **md)
+    f1 = res.failure_rate(MANDATORY_NEO, "cav", sigma_x=max(SIGMA_X), sigma_v=max(SIGMA_V),
+                          **md)
     ok = [noisy["mean"] <= clean["mean"], noisy["mean"] > 0, abs(f1["mean"] - f0["mean"]) < 0.05]
     out.append(("Detection noise degrades the discretionary gains moderately (still > 0) and "
                 "barely affects the mandatory task (CAV failure rate within 5 points)",
@@ -117,17 +147,19 @@ def write(out: Path, res: Results, figures: dict, n_runs: int, wall: float,
           title: str = "neolane reproduction") -> Path:
     """Write ``report.md`` in ``out``; figures: name -> (paths, table)."""
     lines = [f"# {title}", "",
-             f"{n_runs} runs per point; {len(res.rows)} runs in the store; this invocation "
-             f"took {wall:.0f} s of wall time.", "",
+             f"{n_runs} runs per point; {len(res.rows)} runs; this invocation took "
+             f"{wall:.0f} s of wall time.", "",
              "Gains are paired differences against the human-only baseline (same seed: same "
              "arrivals, lanes, routes and noise; common random numbers), in % of the "
-             "baseline, with 95% t-intervals over runs. See docs/model.md for every modelling "
-             "choice.", "", "## Findings", "",
+             "baseline. Intervals are 95% t-intervals over seeds; where a point pools strata "
+             "(inflows, incidents, penetrations) each seed is first averaged over them, and "
+             "failure rates are ratios of sums per seed. See docs/model.md for every "
+             "modelling choice.", "", "## Findings", "",
              "Verdict rules: *holds* when every stated comparison is true, *does not hold* "
              "when none is, *mixed* otherwise; comparisons use the means, 'improves' needs "
              "the 95% interval above 0.", "",
              "| paper's finding | verdict | our numbers |", "|---|---|---|"]
-    for claim, verdict, numbers in findings(res):
+    for claim, verdict, numbers in findings(res, list(figures)):
         lines.append(f"| {claim} | **{verdict}** | {numbers} |")
     titles = {"params": "Effect of the model parameters", "penetration": "Penetration rate",
               "mandatory": "Mandatory overtaking", "detection": "Detection errors"}

@@ -40,13 +40,21 @@ class Store:
         import duckdb
 
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ParamError(f"store: cannot create {self.path.parent}: {e}") from None
         try:
             self.con = duckdb.connect(str(self.path))
         except duckdb.Error as e:
             raise ParamError(f"store: cannot open {self.path}: {e}") from None
         cols = ", ".join(f'"{c}" {t}' for c, t in COLUMNS)
         self.con.execute(f"CREATE TABLE IF NOT EXISTS runs ({cols})")
+        found = [d[0] for d in self.con.execute("SELECT * FROM runs LIMIT 0").description]
+        if found != COLUMN_NAMES:
+            self.con.close()
+            raise ParamError(f"store: {self.path} was written with other columns (another "
+                             "neolane version); use a new --out folder")
 
     def __enter__(self) -> "Store":
         return self
@@ -84,10 +92,14 @@ class Store:
         rows = cur.fetchall()
         return {n: [r[j] for r in rows] for j, n in enumerate(names)}
 
-    def export(self, out: str | Path) -> Path:
-        """Write every row to ``out`` (.csv or .parquet, by DuckDB's own writers)."""
+    def export(self, out: str | Path, keys=None) -> Path:
+        """Write the rows (all, or those whose key is in ``keys``) to ``out`` (.csv or
+        .parquet, by DuckDB's own writers)."""
         out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ParamError(f"export: cannot create {out.parent}: {e}") from None
         if out.suffix == ".csv":
             fmt = "(HEADER, DELIMITER ',')"
         elif out.suffix == ".parquet":
@@ -95,8 +107,25 @@ class Store:
         else:
             raise ParamError(f"export: file must end in .csv or .parquet, got {out.name!r}")
         path = str(out).replace("'", "''")
-        self.con.execute(f"COPY (SELECT * FROM runs ORDER BY key) TO '{path}' {fmt}")
+        query = "SELECT * FROM runs"
+        if keys is not None:
+            self.con.register("wanted", {"key": np.array(sorted(keys), dtype=object)})
+            query += " WHERE key IN (SELECT key FROM wanted)"
+        try:
+            self.con.execute(f"COPY ({query} ORDER BY key) TO '{path}' {fmt}")
+        except duckdb_error() as e:
+            raise ParamError(f"export: cannot write {out}: {e}") from None
+        finally:
+            if keys is not None:
+                self.con.unregister("wanted")
         return out
+
+
+def duckdb_error() -> type:
+    """DuckDB's base exception class (duckdb imported lazily)."""
+    import duckdb
+
+    return duckdb.Error
 
 
 def _column(values: list, sql_type: str) -> np.ndarray:
@@ -113,11 +142,12 @@ def row(run, metrics: dict, version: str, engine: str, wall_time: float) -> dict
     """A store row of a finished run."""
     r = {"key": run.key, "seed": run.seed, "spec": json.dumps(run.spec.to_dict(), sort_keys=True),
          "version": version, "engine": engine, "wall_time": wall_time}
-    for c, _ in SETTING_COLUMNS:
-        r[c] = run.settings.get(c)
-    r["incident"] = run.spec.incident.kind
-    r["routed_share"] = run.spec.demand.routed_share
-    r["lambda_p"] = run.spec.cav.lambda_p
+    spec = run.spec  # what was simulated (settings may be overridden by sections)
+    r.update(scenario=run.settings["scenario"], model=run.settings["model"],
+             incident=spec.incident.kind, inflow=spec.demand.inflow,
+             penetration=spec.demand.penetration, routed_share=spec.demand.routed_share,
+             lambda_p=spec.cav.lambda_p, sigma_x=spec.detection.sigma_x,
+             sigma_v=spec.detection.sigma_v, horizon=spec.sim.horizon)
     for m in metric_names():
         v = metrics[m]
         r[m] = None if v != v else float(v)  # NaN -> NULL

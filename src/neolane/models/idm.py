@@ -34,8 +34,3 @@ def idm_accel(gap, v, v_lead, v0, T, a, b, delta, s0):
     q = s_star / gap
     return a * (1.0 - free_term(v, v0, delta) - q * q)
 
-
-@njit(cache=True)
-def idm_free(v, v0, a, delta):
-    """IDM acceleration on an empty road [m/s2] (v [m/s], v0 [m/s], a [m/s2])."""
-    return a * (1.0 - free_term(v, v0, delta))
