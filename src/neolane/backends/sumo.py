@@ -164,15 +164,9 @@ def import_sumo():
 
 def sumo_binary() -> str:
     """Path of the ``sumo`` binary (for libsumo.start's argument list)."""
-    try:
-        import sumo
+    from neolane.backends.sumo_network import sumo_tool
 
-        cand = Path(sumo.SUMO_HOME) / "bin" / "sumo"
-        if cand.exists():
-            return str(cand)
-    except ImportError:
-        pass
-    return shutil.which("sumo") or "sumo"
+    return sumo_tool("sumo")
 
 
 # =======================================================================================

@@ -41,23 +41,24 @@ def _cache_dir() -> Path:
     return path
 
 
-def netconvert_binary() -> str:
-    """Path of SUMO's netconvert (the eclipse-sumo wheel's, else $SUMO_HOME/bin, else PATH)."""
+def sumo_tool(name: str) -> str:
+    """Path of a SUMO program (``sumo``, ``netconvert``): the eclipse-sumo wheel's, else
+    $SUMO_HOME/bin, else PATH; ParamError when none is found."""
     try:
         import sumo  # the eclipse-sumo wheel
 
-        cand = Path(sumo.SUMO_HOME) / "bin" / "netconvert"
+        cand = Path(sumo.SUMO_HOME) / "bin" / name
         if cand.exists():
             return str(cand)
     except ImportError:
         pass
     home = os.environ.get("SUMO_HOME")
-    if home and (Path(home) / "bin" / "netconvert").exists():
-        return str(Path(home) / "bin" / "netconvert")
-    found = shutil.which("netconvert")
+    if home and (Path(home) / "bin" / name).exists():
+        return str(Path(home) / "bin" / name)
+    found = shutil.which(name)
     if found:
         return found
-    raise ParamError("backend sumo: netconvert not found: pip install 'neolane[sumo]'")
+    raise ParamError(f"backend sumo: {name} not found: pip install 'neolane[sumo]'")
 
 
 def main_edges(spec: RunSpec) -> list[tuple[str, float]]:
@@ -117,7 +118,7 @@ def build_network(spec: RunSpec, speed_limit: float | None = None) -> Path:
     (tmp / "road.nod.xml").write_text("\n".join(nodes) + "\n")
     (tmp / "road.edg.xml").write_text("\n".join(edges) + "\n")
     (tmp / "road.con.xml").write_text("\n".join(cons) + "\n")
-    cmd = [netconvert_binary(), "--node-files", str(tmp / "road.nod.xml"),
+    cmd = [sumo_tool("netconvert"), "--node-files", str(tmp / "road.nod.xml"),
            "--edge-files", str(tmp / "road.edg.xml"),
            "--connection-files", str(tmp / "road.con.xml"),
            "--output-file", str(tmp / "road.net.xml"),
