@@ -65,9 +65,9 @@ def _add_experiment_parsers(sub) -> None:
 
     p = sub.add_parser("reproduce", help="run the paper's four experiments, write figures, "
                        "tables and report.md",
-                       description="Run the paper's four experiments (the grids of its Numerical Results, "
-                                   "neolane.experiments.paper) "
-                                   "into a resumable DuckDB store, then write the figures (PNG, "
+                       description="Run the paper's four experiments (the grids of its "
+                                   "Numerical Results, neolane.experiments.paper) into a "
+                                   "resumable DuckDB store, then write the figures (PNG, "
                                    "SVG), runs.csv and report.md. Rerunning continues where an "
                                    "interrupted run stopped.")
     p.add_argument("--runs", type=int, default=100, help="runs (seeds) per point (default: 100)")
