@@ -100,7 +100,7 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
     lc_from = np.empty(cap, np.int64)
     lc_reason = np.empty(cap, np.int64)
     bc = np.zeros(BC_SPEEDS + nl)
-    sqrt_dt = math.sqrt(dt)
+    noise_scale = math.sqrt(dt) * p.noise  # the noise is sqrt(dt) * sigma * N(0, 1)
     weights = np.zeros((cp.shape[0], 5))
     for c in range(cp.shape[0]):
         weights[c, 0] = cp[c].ls
@@ -173,8 +173,8 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
                         v0i = p.inc_speed if cls[i] == INCIDENT else p.v0
                         ai = idm_accel(x_lead_old - L - xi, vi, v_lead_old, v0i, p.T, p.a, p.b,
                                        p.delta, p.s0)
-                        if cls[i] != INCIDENT and p.noise > 0.0:
-                            ai += sqrt_dt * p.noise * normal(seed, STREAM_ACCEL, i, step)
+                        if cls[i] != INCIDENT and noise_scale > 0.0:
+                            ai += noise_scale * normal(seed, STREAM_ACCEL, i, step)
                         vn = vi + ai * dt
                         if vn < 0.0:
                             xn = xi - vi * vi / (2.0 * ai)
