@@ -22,7 +22,7 @@ import numpy as np
 from neolane import engine, scenarios
 from neolane.drivers import MODELS
 from neolane.engine import layout as L
-from neolane.params import Demand, SimParams
+from neolane.params import SimParams
 
 
 def vehicle_steps(raw: np.ndarray) -> float:

@@ -10,7 +10,6 @@ the run.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 
 import numba

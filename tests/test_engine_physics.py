@@ -1,7 +1,5 @@
 """Physical facts of the compiled engine on hand-built cases."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 from helpers import min_gap, on_road_at_end, small_spec
@@ -136,8 +134,10 @@ def test_noise_has_the_documented_size():
     assert abs(noise.mean()) < 0.01
 
 
-def test_dt_changes_results_but_keeps_invariants():
+def test_another_dt_keeps_invariants_and_its_recording_period():
     spec = small_spec(horizon=120.0, sim=SimParams(dt=0.1, horizon=120.0))
     rec = engine.simulate_recorded(spec, seed=1, record_every=10)
     assert min_gap(rec.fcd, 5.0) >= 0.0
-    assert dataclasses.asdict(spec.sim)["dt"] == 0.1
+    assert rec.fcd["speed"].min() >= 0.0
+    # 10 steps of 0.1 s: one frame per second, 0..120 s
+    assert np.allclose(np.unique(rec.fcd["time"]), np.arange(121.0))

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from neolane import scenarios
 from neolane.drivers import cav_weights
-from neolane.params import Demand, Detection, ParamError, RunSpec, SimParams
+from neolane.params import Demand, ParamError, RunSpec
 
 
 @dataclass(frozen=True)

@@ -29,16 +29,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# neolane.engine must be imported before neolane.arrivals (arrivals imports
-# neolane.engine.layout, whose package imports arrivals back).
+from neolane.arrivals import schedule
 from neolane.engine import Recording
 from neolane.engine.layout import (
-    CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, FCD_COLUMNS, GUARD, HUMAN,
+    CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, FCD_COLUMNS, GUARD,
     INCIDENT, INCIDENT_EXIT, LANE_CHANGES, LC_COLUMNS, MAIN, N_METRICS, N_PER_CLASS, RAMP,
     REASON_DOWNSTREAM, REASON_MANDATORY, REASON_SPEED, REDUCED_INSERT, RELEASED, ROUTED,
     SPEED_SUM, T_END, VEH_STEPS, WAITING,
 )
-from neolane.arrivals import schedule
 from neolane.params import IDMParams, RunSpec, Weights
 from neolane.rng import STREAM_ACCEL, STREAM_DETECTION, normal_py
 

@@ -38,12 +38,12 @@ import numpy as np
 from numba import njit
 
 from neolane.arrivals import schedule
-from neolane.engine import n_steps, pack_classes, pack_run
+from neolane.engine import n_steps, pack_run, pack_weights
 from neolane.engine.kernel import insert_speed
 from neolane.engine.lanechange import TARGET_LANE, lane_change_phase
 from neolane.engine.layout import (
     CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, HUMAN, INCIDENT,
-    INCIDENT_EXIT, LANE_CHANGES, MAIN, N_CLASSES, N_METRICS, N_PER_CLASS, RAMP,
+    INCIDENT_EXIT, LANE_CHANGES, MAIN, N_METRICS, N_PER_CLASS, RAMP,
     REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
 )
 from neolane.incidents import (
@@ -225,7 +225,6 @@ class NeoController:
             _VARS = (c.VAR_ROAD_ID, c.VAR_LANE_INDEX, c.VAR_LANEPOSITION, c.VAR_SPEED)
         self.spec = spec
         self.edges = dict(main_edges if main_edges is not None else net.main_edges(spec))
-        self.last_edge = list(self.edges)[-1]
         if ramp_edge == "auto":
             ramp_edge = net.RAMP_EDGE if net.has_ramp_edge(spec) else None
         self.ramp_edge = ramp_edge
@@ -234,11 +233,7 @@ class NeoController:
         self.seed = int(seed)
         self.lane_change_mode = int(lane_change_mode)
         self.p = pack_run(spec)[()]
-        cp = pack_classes(spec)
-        self.weights = np.zeros((N_CLASSES, 5))
-        for c in range(N_CLASSES):
-            self.weights[c] = (cp[c]["ls"], cp[c]["lp"], cp[c]["ld"], cp[c]["lm"],
-                               cp[c]["realign"])
+        self.weights = pack_weights(spec)
         self.use_bc = (spec.incident.kind != "none" and incident_id is not None
                        and (spec.human.uses_broadcast or spec.cav.uses_broadcast))
         self.bc = empty_broadcast(spec.road.n_lanes)
@@ -473,9 +468,7 @@ def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next
             else np.asarray(controlled, np.int64))
     use_bc = broadcast is not None and spec.incident.kind != "none"
     bc = broadcast if broadcast is not None else empty_broadcast(spec.road.n_lanes)
-    cp = pack_classes(spec)
-    weights = np.array([[cp[c]["ls"], cp[c]["lp"], cp[c]["ld"], cp[c]["lm"], cp[c]["realign"]]
-                        for c in range(N_CLASSES)], np.float64)
+    weights = pack_weights(spec)
     out_id = np.zeros(ids.shape[0] + 1, np.int64)
     out_t = np.zeros(ids.shape[0] + 1, np.int64)
     n = decide_step(pack_run(spec)[()], weights, use_bc, ids, np.asarray(lanes, np.int64),

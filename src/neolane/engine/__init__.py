@@ -13,10 +13,10 @@ import numpy as np
 
 from neolane.arrivals import Arrivals, schedule
 from neolane.engine.layout import (
-    CAV, CLASS_DTYPE, FCD_COLUMNS, HUMAN, INCIDENT, INCIDENT_NONE, INCIDENT_SLOW,
-    INCIDENT_STOPPED, LC_COLUMNS, N_CLASSES, N_METRICS, RUN_DTYPE,
+    CAV, FCD_COLUMNS, HUMAN, INCIDENT_NONE, INCIDENT_SLOW, INCIDENT_STOPPED, LC_COLUMNS,
+    N_CLASSES, N_METRICS, RUN_DTYPE, WEIGHT_COLUMNS,
 )
-from neolane.params import RunSpec, Weights
+from neolane.params import RunSpec
 
 _INCIDENT_CODES = {"none": INCIDENT_NONE, "stopped": INCIDENT_STOPPED, "slow": INCIDENT_SLOW}
 
@@ -60,19 +60,13 @@ def pack_run(spec: RunSpec) -> np.ndarray:
     return r
 
 
-def _pack_weights(rec: np.ndarray, w: Weights) -> None:
-    rec["ls"], rec["lp"], rec["ld"], rec["lm"] = w.lambda_s, w.lambda_p, w.lambda_d, w.lambda_m
-    rec["realign"] = w.realign
-    rec["broadcast"] = w.uses_broadcast
-
-
-def pack_classes(spec: RunSpec) -> np.ndarray:
-    """The CLASS_DTYPE records [3] (human, CAV, incident) of a spec."""
-    c = np.zeros(N_CLASSES, CLASS_DTYPE)
-    _pack_weights(c[HUMAN], spec.human)
-    _pack_weights(c[CAV], spec.cav)
-    c[INCIDENT] = 0
-    return c
+def pack_weights(spec: RunSpec) -> np.ndarray:
+    """The weight matrix [3, 5] (rows human, CAV, incident; layout.WEIGHT_COLUMNS) of a
+    spec; the incident vehicle never changes lanes, its row is zero."""
+    w = np.zeros((N_CLASSES, len(WEIGHT_COLUMNS)))
+    for c, cw in ((HUMAN, spec.human), (CAV, spec.cav)):
+        w[c] = (cw.lambda_s, cw.lambda_p, cw.lambda_d, cw.lambda_m, float(cw.realign))
+    return w
 
 
 def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> np.ndarray:
@@ -115,10 +109,10 @@ def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
             a.times, a.lanes, a.classes, a.routes)
         n_arr[r] = k
     rp = np.zeros(n, RUN_DTYPE)
-    cp = np.zeros((n, N_CLASSES), CLASS_DTYPE)
+    cp = np.zeros((n, N_CLASSES, len(WEIGHT_COLUMNS)))
     for r, s in enumerate(specs):
         rp[r] = pack_run(s)
-        cp[r] = pack_classes(s)
+        cp[r] = pack_weights(s)
     out = np.zeros((n, N_METRICS))
     run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr,
               np.asarray(seeds, np.int64), out)
@@ -158,7 +152,7 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4) -> Record
     rec_n = np.zeros(1, np.int64)
     lcl_n = np.zeros(1, np.int64)
     out = np.zeros(N_METRICS)
-    simulate_run(pack_run(spec)[()], pack_classes(spec), arr.times, arr.lanes, arr.classes,
+    simulate_run(pack_run(spec)[()], pack_weights(spec), arr.times, arr.lanes, arr.classes,
                  arr.routes, np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n)
     fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
     lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))
@@ -170,4 +164,4 @@ def _columns(table: np.ndarray, names: tuple, float_cols: tuple) -> dict:
             for j, name in enumerate(names)}
 
 
-__all__ = ["simulate", "simulate_recorded", "Recording", "pack_run", "pack_classes", "CAV"]
+__all__ = ["simulate", "simulate_recorded", "Recording", "pack_run", "pack_weights"]

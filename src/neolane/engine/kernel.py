@@ -25,8 +25,7 @@ import numpy as np
 from numba import njit, prange
 
 from neolane.engine.layout import (
-    CAV, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, HUMAN, INCIDENT,
-    INCIDENT_EXIT, INCIDENT_NONE, INCIDENT_STOPPED, LANE_CHANGES, N_PER_CLASS, RAMP,
+    ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, INCIDENT, INCIDENT_EXIT, INCIDENT_NONE, INCIDENT_STOPPED, LANE_CHANGES, N_PER_CLASS, RAMP,
     REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
 )
 from neolane.engine.lanechange import TARGET_LANE, lane_change_phase
@@ -56,12 +55,12 @@ def insert_speed(gap, v_lead, p):
 
 
 @njit(cache=True)
-def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec, rec_n,
+def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec, rec_n,
                  lcl, lcl_n):
     """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
 
-    p: RUN_DTYPE record; cp: CLASS_DTYPE array [3]; arr_*: the arrival schedule (time [s],
-    lane, class, route) sorted by time; seed: the noise seed. rec_every > 0 records the
+    p: RUN_DTYPE record; weights [3, 5]: per-class weights (layout.WEIGHT_COLUMNS); arr_*:
+    the arrival schedule (time [s], lane, class, route) sorted by time; seed: the noise seed. rec_every > 0 records the
     FCD rows (layout.FCD_COLUMNS) every rec_every steps into rec[rec_n[0]:] and the
     lane-change log (layout.LC_COLUMNS) into lcl[lcl_n[0]:].
 
@@ -101,14 +100,10 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
     lc_reason = np.empty(cap, np.int64)
     bc = np.zeros(BC_SPEEDS + nl)
     noise_scale = math.sqrt(dt) * p.noise  # the noise is sqrt(dt) * sigma * N(0, 1)
-    weights = np.zeros((cp.shape[0], 5))
-    for c in range(cp.shape[0]):
-        weights[c, 0] = cp[c].ls
-        weights[c, 1] = cp[c].lp
-        weights[c, 2] = cp[c].ld
-        weights[c, 3] = cp[c].lm
-        weights[c, 4] = cp[c].realign
-    use_bc = p.inc_kind != INCIDENT_NONE and (cp[HUMAN].broadcast + cp[CAV].broadcast) > 0
+    use_bc = False  # a class reads the broadcast: downstream weight or realignment
+    for c in range(weights.shape[0]):
+        use_bc = use_bc or weights[c, 2] > 0.0 or weights[c, 4] != 0.0
+    use_bc = use_bc and p.inc_kind != INCIDENT_NONE
     bc_steps = max(1, int(round(p.bc_period / dt)))
 
     for i in range(n_arr):
@@ -283,7 +278,7 @@ def simulate_run(p, cp, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_ever
 def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr, seeds, out):
     """Simulate runs r = 0..len(seeds)-1 in parallel; metrics into out[r, :].
 
-    rp: RUN_DTYPE [R]; cp: CLASS_DTYPE [R, 3]; arr_*: arrival schedules [R, A] padded,
+    rp: RUN_DTYPE [R]; cp: weight matrices [R, 3, 5]; arr_*: arrival schedules [R, A] padded,
     n_arr [R] their lengths; seeds: int64 [R]; out: float64 [R, N_METRICS], zeroed.
     """
     for r in prange(seeds.shape[0]):

@@ -1,7 +1,7 @@
 """Flat layouts shared by the compiled engine and its Python callers.
 
-RUN_DTYPE: one record of scalar parameters per run. CLASS_DTYPE: one record per driver
-class and run. Metric columns: per-class accumulators written by the kernel.
+RUN_DTYPE: one record of scalar parameters per run. WEIGHT_COLUMNS: the per-class weight
+matrix of a run. Metric columns: per-class accumulators written by the kernel.
 """
 
 import numpy as np
@@ -27,10 +27,8 @@ RUN_DTYPE = np.dtype([
     ("dt", "f8"), ("n_steps", "i8"), ("stop_on_exit", "i8"),
 ])
 
-CLASS_DTYPE = np.dtype([
-    ("ls", "f8"), ("lp", "f8"), ("ld", "f8"), ("lm", "f8"), ("realign", "i8"),
-    ("broadcast", "i8"),
-])
+WEIGHT_COLUMNS = ("lambda_s", "lambda_p", "lambda_d", "lambda_m", "realign")
+"""Columns of the per-class weight matrix [N_CLASSES, 5] (realign as 0.0 / 1.0)."""
 
 # per-class accumulator columns (class c occupies [c * N_PER_CLASS, (c + 1) * N_PER_CLASS))
 SPEED_SUM, VEH_STEPS, ENTERED, EXITED_END, EXITED_RAMP, LANE_CHANGES, ROUTED, FAILURES = range(8)

@@ -18,10 +18,6 @@ def _pos(s):
     return s["n"] > 1 and s["low"] > 0
 
 
-def _neg(s):
-    return s["n"] > 1 and s["high"] < 0
-
-
 def _g(s):
     return f"{s['mean']:+.2f}% [{s['low']:+.2f}, {s['high']:+.2f}]" if s["n"] > 1 else "n/a"
 
