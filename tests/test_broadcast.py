@@ -110,7 +110,7 @@ def test_full_criterion_by_hand():
     # target lane 1: leader at 700 m at 19 m/s, follower at 550 m at 17 m/s.
     # broadcast: tail at 1400 m, v_avg = (3, 15) in lanes 0, 1; weights (1, 1, 100, 0)
     x, v = 600.0, 18.0
-    a_c, d_old = current_lane_terms(x, v, 640.0, 16.0, 560.0, 18.0, 5.0, *IDM)
+    a_c, d_old = current_lane_terms(x, v, 640.0, 16.0, 560.0, 18.0, 5.0, *IDM, True)
     bc = (1.0, 1500.0, 1400.0, 3.0, 15.0, 3.0, 15.0)
     road = (5.0, 4.0, math.inf, math.inf, 1000.0, 100.0, 0.0)
     g, safe, reason = lane_change_incentive(x, v, 0, 1, a_c, d_old, 700.0, 19.0, 550.0, 17.0,
@@ -134,7 +134,7 @@ def test_full_criterion_routed_with_annealing_and_realignment():
     # x_int = 1200 + 15 (1200 - 1700) / (5 - 15) = 1950 > 1900 - 100: realign to the tail
     x, v = 1200.0, 15.0
     inf = math.inf
-    a_c, d_old = current_lane_terms(x, v, inf, 0.0, -inf, 0.0, 5.0, *IDM)
+    a_c, d_old = current_lane_terms(x, v, inf, 0.0, -inf, 0.0, 5.0, *IDM, False)
     bc = (1.0, 1700.0, 1500.0, 15.0, 5.0, 5.0, 15.0)
     road = (5.0, 4.0, math.inf, 1900.0, 1000.0, 100.0, 0.0)
     g, safe, reason = lane_change_incentive(x, v, 1, 0, a_c, d_old, inf, 0.0, -inf, 0.0, True,

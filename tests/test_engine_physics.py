@@ -99,8 +99,16 @@ def test_routed_vehicle_never_leaves_lane_0_in_the_last_10_m():
     spec = scenarios.mandatory("slow")
     spec = spec.replace(sim=SimParams(horizon=300.0))
     rec = engine.simulate_recorded(spec, seed=4, record_every=1)
-    lc = rec.lane_changes
-    assert not np.any((lc["from"] == 0) & (lc["pos"] >= 1890.0))
+    lc, fcd = rec.lane_changes, rec.fcd
+    # the state at the start of each step is the row recorded at the end of the one before
+    route_at = {(int(i), round(float(t), 6)): int(r)
+                for i, t, r in zip(fcd["id"], fcd["time"], fcd["route"])}
+    late = (lc["from"] == 0) & (lc["pos"] >= 1890.0)
+    routes = [route_at[int(i), round(float(t), 6)]
+              for i, t in zip(lc["id"][late], lc["time"][late])]
+    assert L.RAMP not in routes
+    near = (fcd["route"] == L.RAMP) & (fcd["lane"] == 0) & (fcd["pos"] >= 1890.0)
+    assert near.sum() > 0  # routed vehicles did drive there
 
 
 def test_same_seed_same_result_and_batch_equals_single_runs():

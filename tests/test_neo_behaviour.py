@@ -84,9 +84,9 @@ def _routed_cav_outcomes(realign: bool, seeds) -> tuple[int, int, int]:
 
 
 def test_realignment_keeps_routed_cavs_behind_the_slow_queue_and_on_route():
-    seeds = range(5)
+    seeds = range(40)  # failures are rare (~1-2%): fewer seeds leave a handful to compare
     on = _routed_cav_outcomes(True, seeds)
     off = _routed_cav_outcomes(False, seeds)
-    assert on[0] > 150 and off[0] > 150
+    assert on[0] > 1500 and off[0] > 1500
     assert on[1] / on[0] < off[1] / off[0]  # fewer overtake the slow vehicle before the ramp
     assert on[2] / on[0] < off[2] / off[0]  # and fewer miss the ramp

@@ -3,7 +3,13 @@
 A draw depends only on its key, never on how many draws came before, so a vehicle's
 noise does not change when other vehicles change lanes, runs are reproducible whatever
 the thread schedule, and the reference stepper reproduces the engine's noise exactly.
-The mixer is SplitMix64's finaliser (Steele, Lea, Flood 2014).
+
+(seed, stream, i) is hashed once into a 64-bit stream key; draw k of a stream is the
+SplitMix64 output for that key, mix(key + (k + 1) * GAMMA) (Steele, Lea, Flood 2014),
+turned into a standard normal by the ziggurat method (Marsaglia, Tsang 2000; 256 layers,
+layer and sign taken from bits independent of the uniform, Doornik 2005). About 99% of
+draws cost that one hash, a multiply and a comparison; the others (wedges, and the tail
+beyond R) draw more uniforms by hashing on, h -> mix(h + GAMMA).
 """
 
 import math
@@ -18,10 +24,29 @@ STREAM_DETECTION = 2
 
 _MASK = 0xFFFFFFFFFFFFFFFF
 _TWO_POW_M53 = 2.0 ** -53
-_TWO_PI = 2.0 * math.pi
 _GAMMA = 0x9E3779B97F4A7C15
 _M1 = 0xBF58476D1CE4E5B9
 _M2 = 0x94D049BB133111EB
+
+ZIG_R = 3.6541528853610088
+"""Start of the ziggurat's tail (256 layers) [-]."""
+ZIG_AREA = 4.92867323399e-3
+"""Area of each ziggurat layer under exp(-x^2 / 2) [-]."""
+
+
+def _ziggurat_tables(r: float, area: float, n: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """Layer edges X[0..n] (X[0] = area / f(r), the base layer's width, X[1] = r, ...,
+    X[n] = 0) and f(X) for f(x) = exp(-x^2 / 2); layer i spans heights f(X[i])..f(X[i+1])
+    with width X[i] and area ``area``."""
+    x = np.zeros(n + 1)
+    x[0] = area / math.exp(-0.5 * r * r)
+    x[1] = r
+    for i in range(1, n - 1):
+        x[i + 1] = math.sqrt(-2.0 * math.log(area / x[i] + math.exp(-0.5 * x[i] * x[i])))
+    return x, np.exp(-0.5 * x * x)
+
+
+ZIG_X, ZIG_F = _ziggurat_tables(ZIG_R, ZIG_AREA)
 
 
 def _mix_py(z: int) -> int:
@@ -30,15 +55,38 @@ def _mix_py(z: int) -> int:
     return z ^ (z >> 31)
 
 
+def stream_key_py(seed: int, stream: int, i: int) -> int:
+    """64-bit key of the noise stream (seed, stream, i) (plain Python)."""
+    return _mix_py((_mix_py((seed * _GAMMA + stream) & _MASK) + i * _GAMMA) & _MASK)
+
+
+def normal_at_py(key: int, k: int) -> float:
+    """Draw k of the stream with this key, standard normal (plain Python)."""
+    h = _mix_py((key + (k + 1) * _GAMMA) & _MASK)
+    while True:
+        layer = h & 255
+        x = (h >> 11) * _TWO_POW_M53 * ZIG_X[layer]
+        sign = -1.0 if (h >> 8) & 1 else 1.0
+        if x < ZIG_X[layer + 1]:
+            return sign * x
+        h = _mix_py((h + _GAMMA) & _MASK)
+        if layer == 0:
+            while True:  # the tail beyond R (Marsaglia 1964)
+                h2 = _mix_py((h + _GAMMA) & _MASK)
+                xt = -math.log(((h >> 11) + 1) * _TWO_POW_M53) / ZIG_R
+                yt = -math.log(((h2 >> 11) + 1) * _TWO_POW_M53)
+                h = _mix_py((h2 + _GAMMA) & _MASK)
+                if 2.0 * yt > xt * xt:
+                    return sign * (ZIG_R + xt)
+        y = ZIG_F[layer] + (h >> 11) * _TWO_POW_M53 * (ZIG_F[layer + 1] - ZIG_F[layer])
+        if y < math.exp(-0.5 * x * x):
+            return sign * x
+        h = _mix_py((h + _GAMMA) & _MASK)
+
+
 def normal_py(seed: int, stream: int, i: int, k: int) -> float:
     """Standard normal draw for a key (plain Python, used by the reference stepper)."""
-    h = _mix_py((seed * _GAMMA + stream) & _MASK)
-    h = _mix_py((h + i * _GAMMA) & _MASK)
-    h = _mix_py((h + k) & _MASK)
-    h2 = _mix_py((h + _GAMMA) & _MASK)
-    u1 = ((h >> 11) + 1) * _TWO_POW_M53
-    u2 = (h2 >> 11) * _TWO_POW_M53
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
+    return normal_at_py(stream_key_py(seed, stream, i), k)
 
 
 _U_GAMMA = np.uint64(_GAMMA)
@@ -48,7 +96,9 @@ _S30 = np.uint64(30)
 _S27 = np.uint64(27)
 _S31 = np.uint64(31)
 _S11 = np.uint64(11)
+_S8 = np.uint64(8)
 _ONE = np.uint64(1)
+_LAYER_BITS = np.uint64(255)
 
 
 @njit(cache=True, inline="always")
@@ -59,12 +109,39 @@ def _mix(z):
 
 
 @njit(cache=True)
+def stream_key(seed, stream, i):
+    """64-bit key (uint64) of the noise stream (seed, stream, i) (compiled)."""
+    return _mix(_mix(np.uint64(seed) * _U_GAMMA + np.uint64(stream)) + np.uint64(i) * _U_GAMMA)
+
+
+@njit(cache=True)
+def normal_at(key, k):
+    """Draw k of the stream with this key, standard normal (compiled; equal to
+    :func:`normal_at_py`)."""
+    h = _mix(key + (np.uint64(k) + _ONE) * _U_GAMMA)
+    while True:
+        layer = np.int64(h & _LAYER_BITS)
+        x = np.float64(h >> _S11) * _TWO_POW_M53 * ZIG_X[layer]
+        sign = -1.0 if (h >> _S8) & _ONE else 1.0
+        if x < ZIG_X[layer + 1]:
+            return sign * x
+        h = _mix(h + _U_GAMMA)
+        if layer == 0:
+            while True:  # the tail beyond R (Marsaglia 1964)
+                h2 = _mix(h + _U_GAMMA)
+                xt = -math.log(np.float64((h >> _S11) + _ONE) * _TWO_POW_M53) / ZIG_R
+                yt = -math.log(np.float64((h2 >> _S11) + _ONE) * _TWO_POW_M53)
+                h = _mix(h2 + _U_GAMMA)
+                if 2.0 * yt > xt * xt:
+                    return sign * (ZIG_R + xt)
+        y = ZIG_F[layer] + np.float64(h >> _S11) * _TWO_POW_M53 * (ZIG_F[layer + 1]
+                                                                   - ZIG_F[layer])
+        if y < math.exp(-0.5 * x * x):
+            return sign * x
+        h = _mix(h + _U_GAMMA)
+
+
+@njit(cache=True)
 def normal(seed, stream, i, k):
     """Standard normal draw for a key (compiled; equal to :func:`normal_py`)."""
-    h = _mix(np.uint64(seed) * _U_GAMMA + np.uint64(stream))
-    h = _mix(h + np.uint64(i) * _U_GAMMA)
-    h = _mix(h + np.uint64(k))
-    h2 = _mix(h + _U_GAMMA)
-    u1 = np.float64((h >> _S11) + _ONE) * _TWO_POW_M53
-    u2 = np.float64(h2 >> _S11) * _TWO_POW_M53
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
+    return normal_at(stream_key(seed, stream, i), k)

@@ -31,7 +31,7 @@ from neolane.engine.layout import (
 from neolane.engine.lanechange import TARGET_LANE, lane_change_phase
 from neolane.incidents import BC_SPEEDS, BC_VALID, add_noise, detect
 from neolane.models.idm import idm_accel
-from neolane.rng import STREAM_ACCEL, normal
+from neolane.rng import STREAM_ACCEL, normal_at, stream_key
 
 INF = math.inf
 INSERT_SPEED_STEP = 0.5
@@ -100,6 +100,9 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     lc_reason = np.empty(cap, np.int64)
     bc = np.zeros(BC_SPEEDS + nl)
     noise_scale = math.sqrt(dt) * p.noise  # the noise is sqrt(dt) * sigma * N(0, 1)
+    noise_key = np.empty(cap, np.uint64)  # per-vehicle noise stream (rng.py)
+    for i in range(cap):
+        noise_key[i] = stream_key(seed, STREAM_ACCEL, i)
     use_bc = False  # a class reads the broadcast: downstream weight or realignment
     for c in range(weights.shape[0]):
         use_bc = use_bc or weights[c, 2] > 0.0 or weights[c, 4] != 0.0
@@ -169,7 +172,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                         ai = idm_accel(x_lead_old - L - xi, vi, v_lead_old, v0i, p.T, p.a, p.b,
                                        p.delta, p.s0)
                         if cls[i] != INCIDENT and noise_scale > 0.0:
-                            ai += noise_scale * normal(seed, STREAM_ACCEL, i, step)
+                            ai += noise_scale * normal_at(noise_key[i], step)
                         vn = vi + ai * dt
                         if vn < 0.0:
                             xn = xi - vi * vi / (2.0 * ai)

@@ -78,7 +78,7 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
             lead = order[ln, k - 1]
             fol = order[ln, k + 1]
             a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
-                                            p.v0, p.T, p.a, p.b, p.delta, p.s0)
+                                            p.v0, p.T, p.a, p.b, p.delta, p.s0, w[1] != 0.0)
             best = p.threshold
             best_dir = 0
             for d in (-1, 1):
@@ -115,20 +115,20 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
         fol2 = order[tl, pt]
         _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2], v[fol2], L,
                                        p.b_safe, p.b_safe_ego, p.v0, p.T, p.a, p.b, p.delta,
-                                       p.s0)
+                                       p.s0, False)
         if not safe:
             continue
         k = first_not_ahead(order, cnt, ln, x, xi)
         while order[ln, k] != i:
             k += 1
         ci = cls[i]
+        w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3], weights[ci, 4])
         lead = order[ln, k - 1]
         fol = order[ln, k + 1]
         a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol], v[fol], L, p.v0,
-                                        p.T, p.a, p.b, p.delta, p.s0)
+                                        p.T, p.a, p.b, p.delta, p.s0, w[1] != 0.0)
         bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl],
                bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj])
-        w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3], weights[ci, 4])
         _, _, reason = lane_change_incentive(xi, v[i], ln, tl, a_c, d_old, x[lead2], v[lead2],
                                              x[fol2], v[fol2], route[i] == RAMP, w, bcs, road,
                                              idm)

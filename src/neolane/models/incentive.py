@@ -29,7 +29,8 @@ from neolane.models.neo import (
 def lane_change_incentive(x, v, lane, target, a_c, d_old, xl, vl, xf, vf, routed, weights,
                           bc, road, idm):
     """(incentive [m/s2], safe, reason) of the ego at x [m], v [m/s] in ``lane`` changing
-    to ``target``. a_c, d_old: current-lane terms (mobil.current_lane_terms); (xl, vl),
+    to ``target``. a_c, d_old: current-lane terms (mobil.current_lane_terms, polite when
+    lambda_p != 0); (xl, vl),
     (xf, vf): leader and follower in the target lane (+inf / -inf when missing); routed:
     heading for the off-ramp."""
     v0, T, a, b, delta, s0 = idm
@@ -37,7 +38,7 @@ def lane_change_incentive(x, v, lane, target, a_c, d_old, xl, vl, xf, vf, routed
     ls, lp, ld, lm, realign = weights
     valid, x_head, x_tail, v_old, v_new, v_inc, v_adj = bc
     a_c_new, d_new, safe = target_lane_terms(x, v, xl, vl, xf, vf, veh_len, b_safe, b_safe_ego,
-                                             v0, T, a, b, delta, s0)
+                                             v0, T, a, b, delta, s0, lp != 0.0)
     if not safe:
         return -math.inf, False, REASON_SPEED
     term_m = 0.0
