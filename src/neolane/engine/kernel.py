@@ -14,7 +14,7 @@ One step of length dt (the rules are in docs/model.md):
    eligible vehicles on the state at t, then their application front to back, each
    re-checked for safety against the lanes as already changed;
 3. IDM accelerations (leader in the new lane) plus noise, ballistic update, overlap guard;
-4. exits at the road end and the off-ramp, off-ramp failures;
+4. exits at the road end and the off-ramp, off-ramp failures (in the same pass as 3);
 5. insertion at x = 0 of the vehicles whose arrival time has come;
 6. metric accumulation and, when asked, recording.
 """
@@ -25,8 +25,9 @@ import numpy as np
 from numba import njit, prange
 
 from neolane.engine.layout import (
-    ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, INCIDENT, INCIDENT_EXIT, INCIDENT_NONE, INCIDENT_STOPPED, LANE_CHANGES, N_PER_CLASS, RAMP,
-    REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
+    ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, GUARD, INCIDENT, INCIDENT_EXIT,
+    INCIDENT_NONE, INCIDENT_STOPPED, LANE_CHANGES, N_PER_CLASS, RAMP, REDUCED_INSERT, RELEASED,
+    ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
 )
 from neolane.engine.lanechange import TARGET_LANE, lane_change_phase
 from neolane.incidents import BC_SPEEDS, BC_VALID, add_noise, detect
@@ -60,9 +61,9 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
 
     p: RUN_DTYPE record; weights [3, 5]: per-class weights (layout.WEIGHT_COLUMNS); arr_*:
-    the arrival schedule (time [s], lane, class, route) sorted by time; seed: the noise seed. rec_every > 0 records the
-    FCD rows (layout.FCD_COLUMNS) every rec_every steps into rec[rec_n[0]:] and the
-    lane-change log (layout.LC_COLUMNS) into lcl[lcl_n[0]:].
+    the arrival schedule (time [s], lane, class, route) sorted by time; seed: the noise
+    seed. rec_every > 0 records the FCD rows (layout.FCD_COLUMNS) every rec_every steps into
+    rec[rec_n[0]:] and the lane-change log (layout.LC_COLUMNS) into lcl[lcl_n[0]:].
 
     Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
     sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
@@ -76,6 +77,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     back = cap + 1
     L = p.veh_len
     dt = p.dt
+    v0, T, a, b, delta, s0 = p.v0, p.T, p.a, p.b, p.delta, p.s0  # loop-invariant locals
     x = np.zeros(cap + 2)
     v = np.zeros(cap + 2)
     x[front] = INF
@@ -153,12 +155,14 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                     lcl[r, 4] = x[i]
                     lcl[r, 5] = lc_reason[c]
                     lcl_n[0] = r + 1
-            # 3. longitudinal update, front to back in each lane
+            # 3. longitudinal update, front to back in each lane, and 4. exits and
+            # off-ramp failures on the new positions (compacting the lane list in place)
             for ln in range(nl):
                 x_lead_old = INF
                 v_lead_old = 0.0
                 x_lead_new = INF
                 v_lead_new = 0.0
+                kept = 0
                 for k in range(1, cnt[ln] + 1):
                     i = order[ln, k]
                     xi = x[i]
@@ -168,9 +172,9 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                         xn = xi
                         vn = 0.0
                     else:
-                        v0i = p.inc_speed if cls[i] == INCIDENT else p.v0
-                        ai = idm_accel(x_lead_old - L - xi, vi, v_lead_old, v0i, p.T, p.a, p.b,
-                                       p.delta, p.s0)
+                        v0i = p.inc_speed if cls[i] == INCIDENT else v0
+                        ai = idm_accel(x_lead_old - L - xi, vi, v_lead_old, v0i, T, a, b, delta,
+                                       s0)
                         if cls[i] != INCIDENT and noise_scale > 0.0:
                             ai += noise_scale * normal_at(noise_key[i], step)
                         vn = vi + ai * dt
@@ -194,28 +198,21 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                     x[i] = xn
                     v[i] = vn
                     acc[i] = ai
-            # 4. exits and off-ramp failures
-            for ln in range(nl):
-                kept = 0
-                for k in range(1, cnt[ln] + 1):
-                    i = order[ln, k]
-                    gone = False
-                    if x[i] >= p.length:
-                        gone = True
+                    if xn >= p.length:
                         if cls[i] == INCIDENT:
                             incident_exited = True
                         else:
                             out[cls[i] * N_PER_CLASS + EXITED_END] += 1.0
-                    elif route[i] == RAMP:
-                        if ln == TARGET_LANE and x[i] >= p.ramp_pos:
-                            gone = True
+                        continue
+                    if route[i] == RAMP:
+                        if ln == TARGET_LANE and xn >= p.ramp_pos:
                             out[cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
-                        elif ln != TARGET_LANE and x[i] >= p.ramp_pos - p.fail_offset:
+                            continue
+                        if ln != TARGET_LANE and xn >= p.ramp_pos - p.fail_offset:
                             route[i] = FAILED
                             out[cls[i] * N_PER_CLASS + FAILURES] += 1.0
-                    if not gone:
-                        kept += 1
-                        order[ln, kept] = i
+                    kept += 1
+                    order[ln, kept] = i
                 cnt[ln] = kept
                 order[ln, kept + 1] = back
         # 5. insertion at x = 0

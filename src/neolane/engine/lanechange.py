@@ -8,7 +8,6 @@ for safety against the lanes as already changed. Works on the engine's lane layo
 sentinel (x = +inf) and a back sentinel (x = -inf, v = 0).
 """
 
-import numpy as np
 from numba import njit
 
 from neolane.codes import INCIDENT, RAMP
@@ -50,7 +49,10 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     """
     nl = p.n_lanes
     L = p.veh_len
-    idm = (p.v0, p.T, p.a, p.b, p.delta, p.s0)
+    # parameters as locals: loop-invariant for the compiler (so is IDM's sqrt(a b)),
+    # which it cannot assume of fields re-read from the record after array stores
+    v0, T, a, b, delta, s0 = p.v0, p.T, p.a, p.b, p.delta, p.s0
+    idm = (v0, T, a, b, delta, s0)
     road = (L, p.b_safe, p.b_safe_ego, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
     inc_adj = p.inc_lane + 1 if p.inc_lane + 1 < nl else max(p.inc_lane - 1, 0)
     n_cand = 0
@@ -78,7 +80,7 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
             lead = order[ln, k - 1]
             fol = order[ln, k + 1]
             a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
-                                            p.v0, p.T, p.a, p.b, p.delta, p.s0, w[1] != 0.0)
+                                            v0, T, a, b, delta, s0, w[1] != 0.0)
             best = p.threshold
             best_dir = 0
             for d in (-1, 1):
@@ -102,10 +104,31 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
                 n_cand += 1
     if n_cand == 0:
         return 0
+    # front to back (decreasing x; on equal x the lower lane first): the candidates came
+    # lane by lane, each lane's run by decreasing x; merge the runs one after the other
+    # into the sorted prefix (out_id as scratch; O(n_cand * lanes), no allocation)
+    head = 0
+    while head < n_cand and lane[cands[head]] == lane[cands[0]]:
+        head += 1
+    while head < n_cand:
+        end = head
+        while end < n_cand and lane[cands[end]] == lane[cands[head]]:
+            end += 1
+        ia = 0
+        ib = head
+        for o in range(end):
+            if ib == end or (ia < head and x[cands[ia]] >= x[cands[ib]]):
+                out_id[o] = cands[ia]
+                ia += 1
+            else:
+                out_id[o] = cands[ib]
+                ib += 1
+        for o in range(end):
+            cands[o] = out_id[o]
+        head = end
     n_out = 0
-    by_pos = np.argsort(-x[cands[:n_cand]], kind="mergesort")  # stable: lower lane first
     for c in range(n_cand):
-        i = cands[by_pos[c]]
+        i = cands[c]
         ln = lane[i]
         tl = ln + want[i]
         want[i] = 0
@@ -114,8 +137,7 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
         lead2 = order[tl, pt - 1]
         fol2 = order[tl, pt]
         _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2], v[fol2], L,
-                                       p.b_safe, p.b_safe_ego, p.v0, p.T, p.a, p.b, p.delta,
-                                       p.s0, False)
+                                       p.b_safe, p.b_safe_ego, v0, T, a, b, delta, s0, False)
         if not safe:
             continue
         k = first_not_ahead(order, cnt, ln, x, xi)
@@ -125,8 +147,8 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
         w = (weights[ci, 0], weights[ci, 1], weights[ci, 2], weights[ci, 3], weights[ci, 4])
         lead = order[ln, k - 1]
         fol = order[ln, k + 1]
-        a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol], v[fol], L, p.v0,
-                                        p.T, p.a, p.b, p.delta, p.s0, w[1] != 0.0)
+        a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol], v[fol], L, v0, T,
+                                        a, b, delta, s0, w[1] != 0.0)
         bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl],
                bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj])
         _, _, reason = lane_change_incentive(xi, v[i], ln, tl, a_c, d_old, x[lead2], v[lead2],
