@@ -73,7 +73,7 @@ def main() -> None:
     for name, spec in cases.items():
         for batch in batches:
             for threads in sorted({1, cores}):
-                rate, per_run = engine_rate(spec, batch, threads, repeat=3 if batch < 64 else 1)
+                rate, per_run = engine_rate(spec, batch, threads, repeat=5 if batch < 64 else 2)
                 print(f"{name:<11} {batch:>5} {threads:>7} {rate:>12.3e} {rate / threads:>10.3e} "
                       f"{per_run:>8.3f} {rate / ref[name]:>12.0f}")
     print("\nreference stepper (plain Python, first 120 s): "

@@ -47,6 +47,7 @@ def _ziggurat_tables(r: float, area: float, n: int = 256) -> tuple[np.ndarray, n
 
 
 ZIG_X, ZIG_F = _ziggurat_tables(ZIG_R, ZIG_AREA)
+_ZIG_X_PY, _ZIG_F_PY = ZIG_X.tolist(), ZIG_F.tolist()  # Python floats: fast scalar arithmetic
 
 
 def _mix_py(z: int) -> int:
@@ -65,9 +66,9 @@ def normal_at_py(key: int, k: int) -> float:
     h = _mix_py((key + (k + 1) * _GAMMA) & _MASK)
     while True:
         layer = h & 255
-        x = (h >> 11) * _TWO_POW_M53 * ZIG_X[layer]
+        x = (h >> 11) * _TWO_POW_M53 * _ZIG_X_PY[layer]
         sign = -1.0 if (h >> 8) & 1 else 1.0
-        if x < ZIG_X[layer + 1]:
+        if x < _ZIG_X_PY[layer + 1]:
             return sign * x
         h = _mix_py((h + _GAMMA) & _MASK)
         if layer == 0:
@@ -78,7 +79,8 @@ def normal_at_py(key: int, k: int) -> float:
                 h = _mix_py((h2 + _GAMMA) & _MASK)
                 if 2.0 * yt > xt * xt:
                     return sign * (ZIG_R + xt)
-        y = ZIG_F[layer] + (h >> 11) * _TWO_POW_M53 * (ZIG_F[layer + 1] - ZIG_F[layer])
+        f_lo, f_hi = _ZIG_F_PY[layer], _ZIG_F_PY[layer + 1]
+        y = f_lo + (h >> 11) * _TWO_POW_M53 * (f_hi - f_lo)
         if y < math.exp(-0.5 * x * x):
             return sign * x
         h = _mix_py((h + _GAMMA) & _MASK)
