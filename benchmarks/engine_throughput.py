@@ -6,6 +6,7 @@ measured in the same run on the same scenario.
 
 A vehicle-step is one vehicle advanced by one time step (lane-change decision included).
 JIT compilation is excluded (a warm-up call runs first); batches run in parallel over runs.
+Seconds per paper run: see benchmarks.vs_sumo (one run, one thread).
 """
 
 from __future__ import annotations
@@ -30,16 +31,12 @@ def vehicle_steps(raw: np.ndarray) -> float:
     return float(raw[:, L.VEH_STEPS].sum() + raw[:, L.N_PER_CLASS + L.VEH_STEPS].sum())
 
 
-def engine_rate(spec, batch: int, threads: int, repeat: int) -> tuple[float, float]:
-    """(vehicle-steps/s, seconds per run) of the best of ``repeat`` batches."""
+def batch_rate(spec, batch: int, threads: int, r: int) -> float:
+    """Vehicle-steps/s of batch number r (seeds r * batch ...) on ``threads`` threads."""
     numba.set_num_threads(threads)
-    engine.simulate([spec], [0])  # compile / load the cache
-    best = np.inf
-    for r in range(repeat):
-        t0 = time.perf_counter()
-        raw = engine.simulate([spec] * batch, list(range(r * batch, (r + 1) * batch)))
-        best = min(best, time.perf_counter() - t0)
-    return vehicle_steps(raw) / best, best / batch
+    t0 = time.perf_counter()
+    raw = engine.simulate([spec] * batch, list(range(r * batch, (r + 1) * batch)))
+    return vehicle_steps(raw) / (time.perf_counter() - t0)
 
 
 def reference_rate(spec, horizon: float) -> float:
@@ -68,14 +65,22 @@ def main() -> None:
           f"numba {numba.__version__}, numpy {np.__version__}")
     print("scenario: discretionary, stopped incident, 1200 veh/h/lane, 1200 s, dt 0.25 s")
     ref = {name: reference_rate(spec, horizon=120.0) for name, spec in cases.items()}
+    configs = [(name, batch, threads) for name in cases for batch in batches
+               for threads in sorted({1, cores})]
+    for spec in cases.values():
+        engine.simulate([spec], [0])  # compile / load the cache
+    # best of 5 rounds (2 for batches of 256) over all configurations: the machine's timing
+    # noise is one-sided and comes in slow phases, which rounds spread over the table
+    best = dict.fromkeys(configs, 0.0)
+    for r in range(5):
+        for cfg in configs:
+            if cfg[1] < 64 or r < 2:
+                best[cfg] = max(best[cfg], batch_rate(cases[cfg[0]], cfg[1], cfg[2], r))
     print(f"\n{'case':<11} {'batch':>5} {'threads':>7} {'veh-steps/s':>12} {'per core':>10} "
-          f"{'s/run':>8} {'x reference':>12}")
-    for name, spec in cases.items():
-        for batch in batches:
-            for threads in sorted({1, cores}):
-                rate, per_run = engine_rate(spec, batch, threads, repeat=5 if batch < 64 else 2)
-                print(f"{name:<11} {batch:>5} {threads:>7} {rate:>12.3e} {rate / threads:>10.3e} "
-                      f"{per_run:>8.3f} {rate / ref[name]:>12.0f}")
+          f"{'x reference':>12}")
+    for (name, batch, threads), rate in best.items():
+        print(f"{name:<11} {batch:>5} {threads:>7} {rate:>12.3e} {rate / threads:>10.3e} "
+              f"{rate / ref[name]:>12.0f}")
     print("\nreference stepper (plain Python, first 120 s): "
           + ", ".join(f"{k} {v:.3e} veh-steps/s" for k, v in ref.items()))
 

@@ -37,16 +37,20 @@ def main() -> None:
     args = parser.parse_args()
     numba.set_num_threads(1)
     engine.simulate([case(*ROADS[0])], [0])  # compile
-    rows = []
-    print(f"{'length [m]':>10} {'lanes':>5} {'mean veh':>9} {'veh-steps':>11} {'ns/veh-step':>12}")
-    for length, lanes in ROADS:
-        spec = case(length, lanes)
-        wall = float("inf")
-        for _ in range(3):  # best of 3: the machine's timing noise is one-sided
+    specs = [case(length, lanes) for length, lanes in ROADS]
+    walls = [float("inf")] * len(specs)
+    steps = [0.0] * len(specs)
+    # best of 3 rounds over all roads: the machine's timing noise is one-sided and comes in
+    # slow phases of a minute or so, which rounds spread over the roads instead of one road
+    for _ in range(3):
+        for n, spec in enumerate(specs):
             t0 = time.perf_counter()
             raw = engine.simulate([spec], [1])
-            wall = min(wall, time.perf_counter() - t0)
-        vs = vehicle_steps(raw)
+            walls[n] = min(walls[n], time.perf_counter() - t0)
+            steps[n] = vehicle_steps(raw)
+    rows = []
+    print(f"{'length [m]':>10} {'lanes':>5} {'mean veh':>9} {'veh-steps':>11} {'ns/veh-step':>12}")
+    for (length, lanes), spec, wall, vs in zip(ROADS, specs, walls, steps):
         mean_veh = vs / round(spec.sim.horizon / spec.sim.dt)
         rows.append((mean_veh, 1e9 * wall / vs))
         print(f"{length:>10.0f} {lanes:>5} {mean_veh:>9.0f} {vs:>11.3e} {rows[-1][1]:>12.1f}")
