@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from neolane import engine, metrics
 from neolane.drivers import MODELS
+from neolane.engine.lanechange import front_to_back
 from neolane.params import Demand, IDMParams, Incident, LaneChangeParams, Road, SimParams
 
 specs = st.builds(
@@ -74,3 +75,19 @@ def test_lane_change_cooldown_is_respected(spec, seed):
         times = lc["time"][lc["id"] == vid]
         assert np.all(np.diff(times) >= spec.lc.cooldown - 1e-9)
         assert np.all(np.diff(times) > 0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(runs=st.lists(st.lists(st.sampled_from([0.0, 1.0, 2.5, 7.0, 100.0, 1e3]), max_size=12),
+                     min_size=1, max_size=6))
+def test_candidates_merge_front_to_back_stably(runs):
+    # candidates lane by lane, each lane's run by decreasing x (ties included): the merge
+    # must equal a stable sort by decreasing x, so that on equal x the lower lane goes first
+    xs = [xv for run in runs for xv in sorted(run, reverse=True)]
+    lanes = [ln for ln, run in enumerate(runs) for _ in run]
+    n = len(xs)
+    ids = np.arange(n, dtype=np.int64)
+    x, lane = np.array(xs + [0.0]), np.array(lanes + [0], dtype=np.int64)
+    front_to_back(ids, n, lane, x, np.empty(n + 1, np.int64))
+    expected = sorted(range(n), key=lambda i: (-xs[i], lanes[i]))
+    assert ids.tolist() == expected

@@ -35,6 +35,34 @@ def first_not_ahead(order, cnt, lane, x, xi):
 
 
 @njit(cache=True)
+def front_to_back(ids, n, lane, x, scratch):
+    """Sort ids[:n] by decreasing x, on equal x the lower lane first, in place.
+
+    ids[:n] must come lane by lane in increasing lane order, each lane's run by decreasing
+    x (as the decision loop collects them); the runs are merged one after the other into
+    the sorted prefix: O(n * lanes), no allocation (scratch: size >= n)."""
+    head = 0
+    while head < n and lane[ids[head]] == lane[ids[0]]:
+        head += 1
+    while head < n:
+        end = head
+        while end < n and lane[ids[end]] == lane[ids[head]]:
+            end += 1
+        ia = 0
+        ib = head
+        for o in range(end):
+            if ib == end or (ia < head and x[ids[ia]] >= x[ids[ib]]):
+                scratch[o] = ids[ia]
+                ia += 1
+            else:
+                scratch[o] = ids[ib]
+                ib += 1
+        for o in range(end):
+            ids[o] = scratch[o]
+        head = end
+
+
+@njit(cache=True)
 def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
                       bc, want, cands, out_id, out_from, out_reason):
     """Decide and apply this step's lane changes; returns how many were applied.
@@ -104,28 +132,7 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
                 n_cand += 1
     if n_cand == 0:
         return 0
-    # front to back (decreasing x; on equal x the lower lane first): the candidates came
-    # lane by lane, each lane's run by decreasing x; merge the runs one after the other
-    # into the sorted prefix (out_id as scratch; O(n_cand * lanes), no allocation)
-    head = 0
-    while head < n_cand and lane[cands[head]] == lane[cands[0]]:
-        head += 1
-    while head < n_cand:
-        end = head
-        while end < n_cand and lane[cands[end]] == lane[cands[head]]:
-            end += 1
-        ia = 0
-        ib = head
-        for o in range(end):
-            if ib == end or (ia < head and x[cands[ia]] >= x[cands[ib]]):
-                out_id[o] = cands[ia]
-                ia += 1
-            else:
-                out_id[o] = cands[ib]
-                ib += 1
-        for o in range(end):
-            cands[o] = out_id[o]
-        head = end
+    front_to_back(cands, n_cand, lane, x, out_id)
     n_out = 0
     for c in range(n_cand):
         i = cands[c]

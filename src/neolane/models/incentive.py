@@ -30,9 +30,8 @@ def lane_change_incentive(x, v, lane, target, a_c, d_old, xl, vl, xf, vf, routed
                           bc, road, idm):
     """(incentive [m/s2], safe, reason) of the ego at x [m], v [m/s] in ``lane`` changing
     to ``target``. a_c, d_old: current-lane terms (mobil.current_lane_terms, polite when
-    lambda_p != 0); (xl, vl),
-    (xf, vf): leader and follower in the target lane (+inf / -inf when missing); routed:
-    heading for the off-ramp."""
+    lambda_p != 0); (xl, vl), (xf, vf): leader and follower in the target lane (+inf /
+    -inf when missing); routed: heading for the off-ramp."""
     v0, T, a, b, delta, s0 = idm
     veh_len, b_safe, b_safe_ego, ramp_pos, anneal, x_safe, target_lane = road
     ls, lp, ld, lm, realign = weights
