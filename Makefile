@@ -32,6 +32,7 @@ bench: $(VENV)/.installed-dev
 	$(BIN)/python -m benchmarks.vs_sumo
 	$(BIN)/python -m benchmarks.scaling --plot docs/figures/scaling.png
 	$(BIN)/python -m benchmarks.startup
+	$(BIN)/python -m benchmarks.reproduction
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis
