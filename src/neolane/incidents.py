@@ -77,6 +77,18 @@ def add_noise(bc, sigma_x, sigma_v, seed, update):
             bc[BC_SPEEDS + lane] = max(0.0, s)
 
 
+@njit(cache=True)
+def update_broadcast(p, order, cnt, x, v, step, seed, bc):
+    """The broadcast at step ``step`` [-]: every round(bc_period / dt) steps, detection of the
+    incident vehicle (id 0) in the lanes order/cnt (the engine's layout) plus its noise;
+    unchanged in between. Invalid while id 0 is not on the road. p: RUN_DTYPE record."""
+    updates_every = max(1, int(round(p.bc_period / p.dt)))
+    if step % updates_every == 0:
+        detect(order, cnt, x, v, 0, p.inc_lane, p.veh_len, p.queue_speed, p.queue_gap,
+               p.bc_window, p.v0, bc)
+        add_noise(bc, p.sigma_x, p.sigma_v, seed, step // updates_every)
+
+
 def empty_broadcast(n_lanes: int) -> np.ndarray:
     """An invalid broadcast vector for ``n_lanes`` lanes."""
     return np.zeros(BC_SPEEDS + n_lanes)

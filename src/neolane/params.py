@@ -81,7 +81,8 @@ class IDMParams:
     """Intelligent Driver Model (Treiber et al. 2000) and acceleration noise.
 
     v0 [m/s], T [s], a [m/s2], b [m/s2], delta [-], s0 [m], length: vehicle length [m],
-    accel_noise: sigma of the noise, applied as sqrt(dt) * N(0, accel_noise) [m/s^1.5].
+    accel_noise: sigma of the noise, added to the acceleration as sqrt(dt) * sigma * N(0, 1)
+    [m/s^2.5].
     """
 
     v0: float = 20.0

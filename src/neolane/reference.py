@@ -327,7 +327,7 @@ def incentive(spec: RunSpec, ego: Vehicle, target: int, cur_leader, cur_follower
         lambda_s = lambda_s * anneal(ego.x, ramp, lc.anneal_distance)
         h_old = mandatory_headway(ego.x, ego.lane, ramp, lc.x_safe)
         h_new = mandatory_headway(ego.x, target, ramp, lc.x_safe)
-        behind_queue = ego.x < bc.x_tail or (ego.lane == 0 and ego.x < bc.x_head)
+        behind_queue = ego.x < bc.x_tail or (ego.lane == TARGET_LANE and ego.x < bc.x_head)
         if w.realign and bc.valid and behind_queue and bc.x_head < ramp:
             inc_lane = spec.incident.lane
             side = inc_lane + 1 if inc_lane + 1 < spec.road.n_lanes else inc_lane - 1

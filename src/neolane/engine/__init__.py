@@ -54,6 +54,8 @@ def pack_run(spec: RunSpec) -> np.ndarray:
     r["bc_window"] = det.window
     r["queue_speed"] = det.queue_speed
     r["queue_gap"] = det.queue_gap
+    # a class reads the broadcast (downstream weight or realignment) and there is an incident
+    r["use_bc"] = inc.kind != "none" and (spec.human.uses_broadcast or spec.cav.uses_broadcast)
     r["dt"] = spec.sim.dt
     r["n_steps"] = n_steps(spec)
     r["stop_on_exit"] = spec.sim.stop_when_incident_exits

@@ -30,7 +30,7 @@ from neolane.engine.layout import (
     ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
 )
 from neolane.engine.lanechange import TARGET_LANE, lane_change_phase
-from neolane.incidents import BC_SPEEDS, BC_VALID, add_noise, detect
+from neolane.incidents import BC_SPEEDS, update_broadcast
 from neolane.models.idm import idm_accel
 from neolane.rng import STREAM_ACCEL, normal_at, stream_key
 
@@ -41,8 +41,9 @@ INSERT_SPEED_STEP = 0.5
 
 @njit(cache=True)
 def insert_speed(gap, v_lead, p):
-    """Largest speed in [0, v0] on a 0.5 m/s grid at which a vehicle entering ``gap`` [m]
-    behind a leader at ``v_lead`` [m/s] brakes no harder than b; -1 when none (wait)."""
+    """Largest speed of the grid v0, v0 - 0.5, ..., 0 [m/s] at which a vehicle entering
+    ``gap`` [m] behind a leader at ``v_lead`` [m/s] brakes no harder than b; -1 when none
+    (wait)."""
     if gap < p.s0:
         return -1.0
     n = int(p.v0 / INSERT_SPEED_STEP)
@@ -77,7 +78,13 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     back = cap + 1
     L = p.veh_len
     dt = p.dt
-    v0, T, a, b, delta, s0 = p.v0, p.T, p.a, p.b, p.delta, p.s0  # loop-invariant locals
+    # parameters read in the step loop, as loop-invariant locals (lanechange.py)
+    v0, T, a, b, delta, s0 = p.v0, p.T, p.a, p.b, p.delta, p.s0
+    stopped_incident = p.inc_kind == INCIDENT_STOPPED
+    v0_incident = p.inc_speed
+    road_end = p.length
+    ramp_pos = p.ramp_pos
+    fail_pos = p.ramp_pos - p.fail_offset
     x = np.zeros(cap + 2)
     v = np.zeros(cap + 2)
     x[front] = INF
@@ -105,11 +112,6 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     noise_key = np.empty(cap, np.uint64)  # per-vehicle noise stream (rng.py)
     for i in range(cap):
         noise_key[i] = stream_key(seed, STREAM_ACCEL, i)
-    use_bc = False  # a class reads the broadcast: downstream weight or realignment
-    for c in range(weights.shape[0]):
-        use_bc = use_bc or weights[c, 2] > 0.0 or weights[c, 4] != 0.0
-    use_bc = use_bc and p.inc_kind != INCIDENT_NONE
-    bc_steps = max(1, int(round(p.bc_period / dt)))
 
     for i in range(n_arr):
         cls[i + 1] = arr_cls[i]
@@ -130,14 +132,9 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
         t = step * dt  # time at the start of this step
         t_new = (step + 1) * dt
         if step >= 0:
-            # 1. broadcast
-            if use_bc and step % bc_steps == 0:
-                if incident_exited:
-                    bc[BC_VALID] = 0.0
-                else:
-                    detect(order, cnt, x, v, 0, p.inc_lane, L, p.queue_speed, p.queue_gap,
-                           p.bc_window, p.v0, bc)
-                    add_noise(bc, p.sigma_x, p.sigma_v, seed, step // bc_steps)
+            # 1. broadcast (invalid once the incident vehicle has left the road)
+            if p.use_bc:
+                update_broadcast(p, order, cnt, x, v, step, seed, bc)
             # 2. lane changes (engine/lanechange.py)
             n_lc = lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
                                      controlled, t, bc, want, cands, lc_id, lc_from,
@@ -167,12 +164,12 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                     i = order[ln, k]
                     xi = x[i]
                     vi = v[i]
-                    if cls[i] == INCIDENT and p.inc_kind == INCIDENT_STOPPED:
+                    if cls[i] == INCIDENT and stopped_incident:
                         ai = 0.0
                         xn = xi
                         vn = 0.0
                     else:
-                        v0i = p.inc_speed if cls[i] == INCIDENT else v0
+                        v0i = v0_incident if cls[i] == INCIDENT else v0
                         ai = idm_accel(x_lead_old - L - xi, vi, v_lead_old, v0i, T, a, b, delta,
                                        s0)
                         if cls[i] != INCIDENT and noise_scale > 0.0:
@@ -198,17 +195,17 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                     x[i] = xn
                     v[i] = vn
                     acc[i] = ai
-                    if xn >= p.length:
+                    if xn >= road_end:
                         if cls[i] == INCIDENT:
                             incident_exited = True
                         else:
                             out[cls[i] * N_PER_CLASS + EXITED_END] += 1.0
                         continue
                     if route[i] == RAMP:
-                        if ln == TARGET_LANE and xn >= p.ramp_pos:
+                        if ln == TARGET_LANE and xn >= ramp_pos:
                             out[cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
                             continue
-                        if ln != TARGET_LANE and xn >= p.ramp_pos - p.fail_offset:
+                        if ln != TARGET_LANE and xn >= fail_pos:
                             route[i] = FAILED
                             out[cls[i] * N_PER_CLASS + FAILURES] += 1.0
                     kept += 1
@@ -225,11 +222,8 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
             if q_head[ln] == q_tail[ln]:
                 continue
             i = queue[ln, q_head[ln]]
-            if cnt[ln] == 0:
-                vins = p.v0
-            else:
-                j = order[ln, cnt[ln]]
-                vins = insert_speed(x[j] - L, v[j], p)
+            j = order[ln, cnt[ln]]  # the last vehicle, or the front sentinel (free road: v0)
+            vins = insert_speed(x[j] - L, v[j], p)
             if vins < 0.0:
                 continue
             q_head[ln] += 1

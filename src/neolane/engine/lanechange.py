@@ -13,7 +13,7 @@ from numba import njit
 from neolane.codes import INCIDENT, RAMP
 from neolane.incidents import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID
 from neolane.models.incentive import lane_change_incentive
-from neolane.models.mobil import current_lane_terms, target_lane_terms
+from neolane.models.mobil import current_lane_terms
 
 TARGET_LANE = 0
 """The off-ramp is reached from lane 0."""
@@ -80,9 +80,14 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     # parameters as locals: loop-invariant for the compiler (so is IDM's sqrt(a b)),
     # which it cannot assume of fields re-read from the record after array stores
     v0, T, a, b, delta, s0 = p.v0, p.T, p.a, p.b, p.delta, p.s0
+    fail_pos = p.ramp_pos - p.fail_offset
+    threshold = p.threshold
     idm = (v0, T, a, b, delta, s0)
     road = (L, p.b_safe, p.b_safe_ego, p.ramp_pos, p.anneal, p.x_safe, float(TARGET_LANE))
     inc_adj = p.inc_lane + 1 if p.inc_lane + 1 < nl else max(p.inc_lane - 1, 0)
+    # the broadcast entries that are the same for every vehicle (bc is read-only here)
+    valid, x_head, x_tail = bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL]
+    v_inc, v_adj = bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj]
     n_cand = 0
     for ln in range(nl):
         pr = 1
@@ -100,7 +105,7 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
             if controlled[i] == 0 or cls[i] == INCIDENT or t < next_lc[i] - 1e-9:
                 continue
             routed = route[i] == RAMP
-            if routed and xi >= p.ramp_pos - p.fail_offset:
+            if routed and xi >= fail_pos:
                 continue
             vi = v[i]
             ci = cls[i]
@@ -109,7 +114,7 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
             fol = order[ln, k + 1]
             a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
                                             v0, T, a, b, delta, s0, w[1] != 0.0)
-            best = p.threshold
+            best = threshold
             best_dir = 0
             for d in (-1, 1):
                 tl = ln + d
@@ -118,8 +123,8 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
                 pt = pr if d < 0 else pl
                 lead2 = order[tl, pt - 1]
                 fol2 = order[tl, pt]
-                bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln],
-                       bc[BC_SPEEDS + tl], bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj])
+                bcs = (valid, x_head, x_tail, bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl], v_inc,
+                       v_adj)
                 g, safe, _ = lane_change_incentive(
                     xi, vi, ln, tl, a_c, d_old, x[lead2], v[lead2], x[fol2], v[fol2],
                     routed, w, bcs, road, idm)
@@ -143,10 +148,6 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
         pt = first_not_ahead(order, cnt, tl, x, xi)
         lead2 = order[tl, pt - 1]
         fol2 = order[tl, pt]
-        _, _, safe = target_lane_terms(xi, v[i], x[lead2], v[lead2], x[fol2], v[fol2], L,
-                                       p.b_safe, p.b_safe_ego, v0, T, a, b, delta, s0, False)
-        if not safe:
-            continue
         k = first_not_ahead(order, cnt, ln, x, xi)
         while order[ln, k] != i:
             k += 1
@@ -156,11 +157,13 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
         fol = order[ln, k + 1]
         a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol], v[fol], L, v0, T,
                                         a, b, delta, s0, w[1] != 0.0)
-        bcs = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl],
-               bc[BC_SPEEDS + p.inc_lane], bc[BC_SPEEDS + inc_adj])
-        _, _, reason = lane_change_incentive(xi, v[i], ln, tl, a_c, d_old, x[lead2], v[lead2],
-                                             x[fol2], v[fol2], route[i] == RAMP, w, bcs, road,
-                                             idm)
+        bcs = (valid, x_head, x_tail, bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl], v_inc, v_adj)
+        # the safety re-check, and the reason on the lanes as they are now
+        _, safe, reason = lane_change_incentive(xi, v[i], ln, tl, a_c, d_old, x[lead2],
+                                                v[lead2], x[fol2], v[fol2], route[i] == RAMP, w,
+                                                bcs, road, idm)
+        if not safe:
+            continue
         for j in range(k, cnt[ln] + 1):  # remove (the back sentinel moves up)
             order[ln, j] = order[ln, j + 1]
         cnt[ln] -= 1

@@ -19,12 +19,13 @@ RUN_DTYPE = np.dtype([
     ("fail_offset", "f8"), ("veh_len", "f8"),
     ("v0", "f8"), ("T", "f8"), ("a", "f8"), ("b", "f8"), ("delta", "f8"), ("s0", "f8"),
     ("noise", "f8"),
-    ("threshold", "f8"), ("b_safe", "f8"), ("b_safe_ego", "f8"), ("cooldown", "f8"), ("anneal", "f8"),
+    ("threshold", "f8"), ("b_safe", "f8"), ("b_safe_ego", "f8"), ("cooldown", "f8"),
+    ("anneal", "f8"),
     ("x_safe", "f8"),
     ("inc_kind", "i8"), ("inc_lane", "i8"), ("inc_pos", "f8"), ("inc_speed", "f8"),
     ("sigma_x", "f8"), ("sigma_v", "f8"), ("bc_period", "f8"), ("bc_window", "f8"),
     ("queue_speed", "f8"), ("queue_gap", "f8"),
-    ("dt", "f8"), ("n_steps", "i8"), ("stop_on_exit", "i8"),
+    ("use_bc", "i8"), ("dt", "f8"), ("n_steps", "i8"), ("stop_on_exit", "i8"),
 ])
 
 WEIGHT_COLUMNS = ("lambda_s", "lambda_p", "lambda_d", "lambda_m", "realign")
