@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import idm
 
 from neolane.incidents import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, add_noise, detect
 from neolane.models.incentive import lane_change_incentive
@@ -98,11 +99,6 @@ def test_noise_has_the_stated_std_and_is_reproducible():
 
 
 IDM = (20.0, 1.2, 1.5, 2.0, 4.0, 2.0)
-
-
-def idm(gap, v, vl):
-    s = max(0.0, v * 1.2 + v * (v - vl) / (2 * math.sqrt(3.0))) + 2.0
-    return 1.5 * (1 - (v / 20) ** 4 - (s / gap) ** 2)
 
 
 def test_full_criterion_by_hand():

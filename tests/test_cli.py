@@ -1,9 +1,12 @@
 """Command line: tables, JSON, outputs with their resolved configuration, bad input."""
 
+import csv
 import json
+import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from neolane import config
@@ -19,6 +22,14 @@ def test_json_summary_has_ci_per_class(capsys):
     speed = out["summary"]["avg_speed_all"]
     assert speed["n"] == 3 and speed["low"] <= speed["mean"] <= speed["high"]
     assert 0 < speed["mean"] <= 21
+    # the summary is the mean and 95% t-interval of the per-run values printed beside it
+    per_run = np.array([r["avg_speed_all"] for r in out["runs"]], dtype=float)
+    assert per_run.size == 3 and np.all(np.isfinite(per_run))
+    assert speed["mean"] == pytest.approx(per_run.mean(), rel=1e-12)
+    half = 4.303 * per_run.std(ddof=1) / math.sqrt(3)  # t_{0.975, 2}
+    assert half > 0  # the seeds differ
+    assert speed["high"] - speed["mean"] == pytest.approx(half, rel=1e-9)
+    assert speed["mean"] - speed["low"] == pytest.approx(half, rel=1e-9)
     assert out["seeds"] == [0, 1, 2]
     assert out["spec"]["demand"]["penetration"] == 0.3
     cav = [r["entered_cav"] for r in out["runs"]]
@@ -43,6 +54,16 @@ def test_outputs_and_resolved_config_round_trip(tmp_path, capsys):
     assert header == "time,id,lane,pos,speed,accel,class,route"
     lc_header = (tmp_path / "fcd_lanechanges.csv").read_text().splitlines()[0]
     assert lc_header == "time,id,from,to,pos,reason"
+    # the contents: physical speeds, lanes of the 3-lane road, changes to an adjacent lane
+    with traj.open(newline="") as f:
+        fcd = list(csv.DictReader(f))
+    assert len(fcd) > 100
+    assert all(float(r["speed"]) >= 0.0 for r in fcd)
+    assert {int(r["lane"]) for r in fcd} <= {0, 1, 2}
+    with (tmp_path / "fcd_lanechanges.csv").open(newline="") as f:
+        changes = list(csv.DictReader(f))
+    assert changes
+    assert all(abs(int(r["to"]) - int(r["from"])) == 1 for r in changes)
     assert plot.stat().st_size > 10_000
     cfg = tmp_path / "fcd.csv.config.toml"
     assert cfg.exists() and (tmp_path / "ts.png.config.toml").exists()
@@ -99,8 +120,9 @@ def test_console_script_exits_2_without_traceback():
 
 
 def test_help_states_units_and_defaults(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit_:
         main(["run", "--help"])
+    assert exit_.value.code == 0
     text = capsys.readouterr().out
     for needle in ("[veh/h/lane]", "(default: 1200)", "[m]", "[m/s]", "[s]"):
         assert needle in text

@@ -51,11 +51,12 @@ def test_blocked_entrance_makes_vehicles_wait_without_overlap():
     spec = small_spec(length=500.0, n_lanes=1, inflow=1800.0, horizon=60.0, inc_pos=20.0)
     rec = engine.simulate_recorded(spec, seed=0, record_every=1)
     m = metrics.run_metrics(rec.metrics, 1)
-    assert m["entered_all"] <= 3  # (20 m) / (5 m + s0) vehicles at most
+    assert 1 <= m["entered_all"] <= 3  # (20 m) / (5 m + s0) vehicles at most
     assert m["waiting"] == rec.metrics[L.RELEASED] - m["entered_all"]
     assert m["waiting"] > 20
     assert m["realised_inflow"] < 1800.0
-    assert min_gap(rec.fcd, 5.0) >= 0.0
+    gap = min_gap(rec.fcd, 5.0)
+    assert np.isfinite(gap) and gap >= 0.0  # a gap was measured: entered car behind the stop
 
 
 def test_vehicles_are_conserved_and_never_overlap_in_the_paper_scenario():
@@ -64,7 +65,8 @@ def test_vehicles_are_conserved_and_never_overlap_in_the_paper_scenario():
     rec = engine.simulate_recorded(spec, seed=5, record_every=1)
     m = metrics.run_metrics(rec.metrics, 3)
     assert m["entered_all"] == m["exited_all"] + on_road_at_end(rec)
-    assert min_gap(rec.fcd, 5.0) >= 0.0
+    gap = min_gap(rec.fcd, 5.0)
+    assert np.isfinite(gap) and gap >= 0.0
     assert rec.fcd["speed"].min() >= 0.0
     # IDM alone keeps (nearly) every gap: the guard is a last resort, not the model
     veh_steps = rec.metrics[L.VEH_STEPS] + rec.metrics[L.N_PER_CLASS + L.VEH_STEPS]
@@ -91,8 +93,9 @@ def test_routed_vehicle_that_cannot_reach_lane_0_fails():
         m["failures_all"] / (m["failures_all"] + m["exited_ramp_all"]))
     assert m["exited_ramp_all"] > 0
     # failed vehicles are rerouted: they reach the end of the road instead
-    assert m["exited_all"] - m["exited_ramp_all"] >= len(
-        [i for i in failed_ids if rec.fcd["pos"][rec.fcd["id"] == i].max() > 790.0])
+    failed_at_end = [i for i in failed_ids if rec.fcd["pos"][rec.fcd["id"] == i].max() > 790.0]
+    assert failed_at_end
+    assert m["exited_all"] - m["exited_ramp_all"] >= len(failed_at_end)
 
 
 def test_routed_vehicle_never_leaves_lane_0_in_the_last_10_m():
@@ -104,6 +107,7 @@ def test_routed_vehicle_never_leaves_lane_0_in_the_last_10_m():
     route_at = {(int(i), round(float(t), 6)): int(r)
                 for i, t, r in zip(fcd["id"], fcd["time"], fcd["route"])}
     late = (lc["from"] == 0) & (lc["pos"] >= 1890.0)
+    assert late.sum() > 0  # changes out of lane 0 there do happen (by through vehicles)
     routes = [route_at[int(i), round(float(t), 6)]
               for i, t in zip(lc["id"][late], lc["time"][late])]
     assert L.RAMP not in routes
@@ -145,7 +149,8 @@ def test_noise_has_the_documented_size():
 def test_another_dt_keeps_invariants_and_its_recording_period():
     spec = small_spec(horizon=120.0, sim=SimParams(dt=0.1, horizon=120.0))
     rec = engine.simulate_recorded(spec, seed=1, record_every=10)
-    assert min_gap(rec.fcd, 5.0) >= 0.0
+    gap = min_gap(rec.fcd, 5.0)
+    assert np.isfinite(gap) and gap >= 0.0
     assert rec.fcd["speed"].min() >= 0.0
     # 10 steps of 0.1 s: one frame per second, 0..120 s
     assert np.allclose(np.unique(rec.fcd["time"]), np.arange(121.0))

@@ -1,5 +1,6 @@
 """Sweeps: grid expansion, the resumable store (kill -9, Ctrl-C), Ray = local, reproduce."""
 
+import csv
 import os
 import signal
 import subprocess
@@ -63,6 +64,9 @@ def test_store_ignores_duplicates_and_exports(tmp_path):
         out = store.export(tmp_path / "s.csv")
     lines = out.read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("key,scenario,incident,inflow")
+    with out.open(newline="") as f:
+        exported = [r["key"] for r in csv.DictReader(f)]
+    assert sorted(exported) == sorted(r.key for r in runs)
 
 
 def _sweep_file(tmp_path, n_inflows=12, runs=12):
@@ -96,12 +100,18 @@ def _wait_for_first_commit(out: Path, proc, timeout=60.0):
     raise AssertionError("the sweep committed nothing in time")
 
 
-def test_kill_9_loses_only_runs_in_flight_and_rerun_completes(tmp_path):
+def _interrupted_sweep(tmp_path, sig):
+    """Start the big sweep, wait for its first committed batch, send ``sig``."""
     cfg = _sweep_file(tmp_path)
     out = tmp_path / "out"
     proc = _start(cfg, out)
     _wait_for_first_commit(out, proc)
-    proc.send_signal(signal.SIGKILL)
+    proc.send_signal(sig)
+    return cfg, out, proc
+
+
+def test_kill_9_loses_only_runs_in_flight_and_rerun_completes(tmp_path):
+    cfg, out, proc = _interrupted_sweep(tmp_path, signal.SIGKILL)
     proc.wait()
     _, runs = load_sweep(str(cfg))
     expected = {r.key for r in runs}
@@ -118,17 +128,17 @@ def test_kill_9_loses_only_runs_in_flight_and_rerun_completes(tmp_path):
 
 
 def test_ctrl_c_stops_cleanly_with_exit_130(tmp_path):
-    cfg = _sweep_file(tmp_path)
-    out = tmp_path / "out"
-    proc = _start(cfg, out)
-    _wait_for_first_commit(out, proc)
-    proc.send_signal(signal.SIGINT)
+    cfg, out, proc = _interrupted_sweep(tmp_path, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert "rerun the same command to continue" in err
     assert "Traceback" not in err
+    _, runs = load_sweep(str(cfg))
+    expected = {r.key for r in runs}
     with Store(out / "big.duckdb") as store:
         assert store.count() > 0
+        stored = store.keys()
+    assert stored < expected  # only finished runs of this sweep, and not all of them
 
 
 def test_ray_and_local_executors_give_identical_rows(tmp_path):
@@ -145,6 +155,7 @@ def test_ray_and_local_executors_give_identical_rows(tmp_path):
         finally:
             ray.shutdown()
         ta, tb = a.table("TRUE ORDER BY key"), b.table("TRUE ORDER BY key")
+    assert len(ta["key"]) == len(tb["key"]) == len(runs)
     skip = {"wall_time"}
     for col in ta:
         if col not in skip:
@@ -160,8 +171,10 @@ def test_reproduce_end_to_end_reduced(tmp_path, capsys):
         assert (out / f"{name}.png").stat().st_size > 10_000
         assert (out / f"{name}.svg").exists()
     rows = (out / "runs.csv").read_text().splitlines()
-    assert len(rows) - 1 == len(paper.runs(n_runs=2, horizon=120.0))
-    assert "already stored" in capsys.readouterr().out
+    n = len(paper.runs(n_runs=2, horizon=120.0))
+    assert len(rows) - 1 == n
+    # a fresh store: every run simulated now, none found stored
+    assert f"{n} runs ({n} simulated now, 0 already stored)" in capsys.readouterr().out
 
 
 def test_sweep_sections_and_stored_columns_follow_the_spec(tmp_path):

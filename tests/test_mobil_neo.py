@@ -3,6 +3,7 @@
 import math
 
 import pytest
+from helpers import idm
 
 from neolane.models import neo
 from neolane.models.mobil import current_lane_terms, target_lane_terms
@@ -10,11 +11,6 @@ from neolane.models.mobil import current_lane_terms, target_lane_terms
 P = (20.0, 1.2, 1.5, 2.0, 4.0, 2.0)  # v0, T, a, b, delta, s0
 L = 5.0
 INF = math.inf
-
-
-def idm(gap, v, vl):
-    s = max(0.0, v * 1.2 + v * (v - vl) / (2 * math.sqrt(3.0))) + 2.0
-    return 1.5 * (1 - (v / 20) ** 4 - (s / gap) ** 2)
 
 
 def test_current_lane_terms_values():

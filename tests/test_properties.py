@@ -77,6 +77,18 @@ def test_lane_change_cooldown_is_respected(spec, seed):
         assert np.all(np.diff(times) > 0)
 
 
+def test_lane_change_cooldown_binds_on_a_busy_fixed_run():
+    # the random specs above may change lanes rarely or never: here a stopped incident on 3
+    # lanes at high inflow makes vehicles change again and again (measured: 39 pairs; with
+    # cooldown 0, 30 of 57 come sooner than 3 s)
+    spec = small_spec(inflow=1800.0, lc=LaneChangeParams(cooldown=3.0))
+    lc = engine.simulate_recorded(spec, 1, record_every=8).lane_changes
+    gaps = np.concatenate([np.diff(lc["time"][lc["id"] == vid]) for vid in np.unique(lc["id"])])
+    assert gaps.size >= 20  # consecutive changes of one vehicle
+    assert np.all(gaps >= spec.lc.cooldown - 1e-9)
+    assert np.all(gaps > 0)
+
+
 @settings(max_examples=200, deadline=None)
 @given(runs=st.lists(st.lists(st.sampled_from([0.0, 1.0, 2.5, 7.0, 100.0, 1e3]), max_size=12),
                      min_size=1, max_size=6))

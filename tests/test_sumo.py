@@ -77,6 +77,7 @@ def test_stopped_incident_never_moves(stopped_run):
     assert pos.size == int(round(spec.sim.horizon / spec.sim.dt)) + 1
     assert np.all(pos == spec.incident.pos)
     inc_rows = [r for r in run["fcd"] if r[1] == sb.INCIDENT_ID]
+    assert inc_rows  # the incident vehicle is recorded
     assert all(r[4] == 0.0 and r[2] == spec.incident.lane for r in inc_rows)
 
 
