@@ -4,7 +4,10 @@ one thread): the discretionary task with a stopped incident, 1200 veh/h/lane, 12
     python -m benchmarks.vs_sumo [--repeat 3]
 
 (a) SUMO alone: the `sumo` binary with its own IDM and LC2013 lane changing, no TraCI, on
-    the same network and arrivals (the floor a SUMO user gets);
+    the same network and arrivals (the floor a SUMO user gets); unlike ``run_sumo`` it runs
+    without ``--eager-insert`` (SUMO's default insertion) and without the ``--collision.*``
+    options, and its
+    vTypes have SUMO's default lcAssertive 1;
 (b) SUMO with our controller through libsumo (``neolane.backends.sumo.run_sumo``);
 (c) the engine, one run on one thread (human-only and NEO at 20%), best of 10x as many.
 Needs the sumo extra (pip install 'neolane[sumo]').
@@ -35,15 +38,16 @@ def sumo_alone_seconds(spec, seed: int) -> tuple[float, str]:
     network = net.build_network(spec)
     arr = schedule(spec, seed)
     with tempfile.TemporaryDirectory() as tmp:
-        types = backend._types_file(spec, Path(tmp))
+        types = backend.types_file(spec, Path(tmp))
         lines = ["<routes>"]
-        inc = spec.incident
-        lines.append(f'  <vehicle id="incident" type="incident" route="through" depart="0" '
+        inc = spec.incident  # on the one edge of the discretionary road
+        inc_id = backend.INCIDENT_ID
+        lines.append(f'  <vehicle id="{inc_id}" type="{inc_id}" route="through" depart="0" '
                      f'departLane="{inc.lane}" departPos="{inc.pos}" departSpeed="0">'
-                     f'<stop lane="main_{inc.lane}" endPos="{inc.pos}" duration="1e7"/>'
-                     f'</vehicle>')
+                     f'<stop lane="{net.MAIN_EDGE}_{inc.lane}" endPos="{inc.pos}" '
+                     f'duration="1e7"/></vehicle>')
         for k in range(len(arr)):
-            lines.append(f'  <vehicle id="v{k + 1}" type="human" route="through" '
+            lines.append(f'  <vehicle id="{backend.vehicle_id(k)}" type="human" route="through" '
                          f'depart="{arr.times[k]:.3f}" departLane="{arr.lanes[k]}" '
                          f'departPos="0" departSpeed="max"/>')
         lines.append("</routes>")

@@ -32,8 +32,9 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
 
     libsumo = import_sumo()
-    # the scenario's parameters: NEO for CAVs, a stopped incident in lane 0 at 1500 m
+    # the scenario's parameters: NEO for CAVs, a stopped incident (lane 0 at 1500 m)
     spec = scenarios.mandatory("stopped", args.inflow).replace(cav=drivers.MODELS["neo"])
+    inc = spec.incident
     net = sumo_network.build_network(spec)
     tmp = Path(tempfile.mkdtemp(prefix="neo-example-"))
     veh_per_h = args.inflow * spec.road.n_lanes
@@ -59,11 +60,12 @@ def main(argv=None) -> dict:
                    "--step-length", str(spec.sim.dt), "--step-method.ballistic", "true",
                    "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true"])
     try:
-        # the incident: a vehicle standing in lane 0 at 1500 m
+        # the incident: a vehicle standing in the spec's incident lane and position (on
+        # edge "main", which starts at x = 0 and ends at the off-ramp)
         libsumo.vehicle.add("blocker", "through", typeID="blocker", depart="0",
-                            departLane="0", departPos="1500", departSpeed="0")
-        libsumo.vehicle.setStop("blocker", "main", pos=1500.0, laneIndex=0, duration=1e9,
-                                startPos=1499.0)
+                            departLane=str(inc.lane), departPos=repr(inc.pos), departSpeed="0")
+        libsumo.vehicle.setStop("blocker", "main", pos=inc.pos, laneIndex=inc.lane,
+                                duration=1e9, startPos=inc.pos - 1.0)
 
         def classify(vid: str):
             """CAVs get NEO; humans stay with SUMO's LC2013 (None: only perceived)."""

@@ -5,12 +5,16 @@ For each case (discretionary stopped / slow incident, mandatory scenario; inflow
 with acceleration noise off (SUMO does not reproduce it). Printed per case and engine:
 average speed (all vehicles, CAVs), lane changes and off-ramp failure rate, each as the
 mean over seeds with its 95% CI (``neolane.metrics.mean_ci``), and the relative difference
-SUMO vs engine. Also: reduced-speed insertions, waiting demand and the share of lane-change
-requests SUMO refused.
+SUMO vs engine. Also: reduced-speed insertions, waiting demand, the share of lane-change
+requests SUMO refused and SUMO's collisions (vehicle-steps per run, the
+``guard_activations`` column of the SUMO runs).
 
     python -m validation.cross_validate                 # 10 seeds, full horizon
     python -m validation.cross_validate --seeds 3 --horizon 300
     python -m validation.cross_validate --insertion engine   # isolate insertion effects
+    python -m validation.cross_validate --insertion engine --execution moveTo
+                                          # lane changes at once, unchecked by SUMO
+    python -m validation.cross_validate --lc-assertive 1     # SUMO's default gap check
 """
 
 from __future__ import annotations
@@ -66,6 +70,8 @@ def _rel(a: float, b: float) -> str:
 
 
 def main(argv=None) -> int:
+    from neolane.backends import sumo as sb
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds per case (default 10)")
     ap.add_argument("--horizon", type=float, default=None,
@@ -73,8 +79,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default=",".join(c[0] for c in CASES),
                     help="comma-separated subset of " + ", ".join(c[0] for c in CASES))
     ap.add_argument("--inflows", default=",".join(f"{i:g}" for i in INFLOWS))
-    ap.add_argument("--lc-assertive", type=float, default=None,
-                    help="lcAssertive of SUMO's vTypes (default: backends.sumo.LC_ASSERTIVE)")
+    ap.add_argument("--lc-assertive", type=float, default=sb.LC_ASSERTIVE,
+                    help="lcAssertive of SUMO's vTypes (default: backends.sumo.LC_ASSERTIVE "
+                         f"= {sb.LC_ASSERTIVE:g})")
     ap.add_argument("--insertion", choices=("sumo", "engine"), default="sumo",
                     help="SUMO-side insertion: SUMO's departSpeed=max (default) or the "
                          "engine's queue and insertion-speed rule")
@@ -82,12 +89,10 @@ def main(argv=None) -> int:
                     help="how SUMO executes our lane changes: changeLane requests (default) "
                          "or moveTo at once, before the move, as in the engine")
     args = ap.parse_args(argv)
-    from neolane.backends import sumo as sb
-
     seeds = list(range(1, args.seeds + 1))
     inflows = [float(x) for x in args.inflows.split(",")]
     wanted = set(args.cases.split(","))
-    assertive = sb.LC_ASSERTIVE if args.lc_assertive is None else args.lc_assertive
+    assertive = args.lc_assertive
     header = ("| case | inflow | CAVs | metric | engine | SUMO | SUMO vs engine |\n"
               "|---|---|---|---|---|---|---|")
     lines = [header]

@@ -15,8 +15,8 @@ Every lane change of a counted vehicle is decided by our controller (the engine'
 compiled lane-change phase, ``engine.lanechange.lane_change_phase``, called from
 :func:`decide_step`) on the state read from variable subscriptions, and
 requested with ``changeLane``; SUMO's own lane changing is off
-(:data:`LANE_CHANGE_MODE_NEO`). The broadcast reuses ``incidents.detect`` and
-``incidents.add_noise`` on the engine's lane layout. Acceleration noise is *not*
+(:data:`LANE_CHANGE_MODE_NEO`). The broadcast is the engine's
+(``incidents.update_broadcast``) on the engine's lane layout. Acceleration noise is *not*
 reproduced (runs are noise-free; a warning is issued when ``idm.accel_noise > 0``).
 See docs/validation.md for the measured differences with the engine.
 
@@ -47,14 +47,15 @@ from neolane.engine.layout import (
     REDUCED_INSERT, RELEASED, ROUTED, SPEED_SUM, T_END, VEH_STEPS, WAITING,
 )
 from neolane.incidents import (
-    BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, add_noise, detect, empty_broadcast,
+    BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, empty_broadcast, update_broadcast,
 )
 from neolane.params import ParamError, RunSpec
 
 INF = math.inf
 
 __all__ = ["run_sumo", "run_one", "NeoController", "decide_lane_changes", "decide_step",
-           "LANE_CHANGE_MODE_NEO", "import_sumo"]
+           "LANE_CHANGE_MODE_NEO", "LC_ASSERTIVE", "INCIDENT_ID", "import_sumo", "sumo_binary",
+           "vtype_xml", "types_file", "vehicle_id"]
 
 
 @njit(cache=True)
@@ -63,7 +64,8 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     """Lane-change requests of one step.
 
     p: RUN_DTYPE record (engine.pack_run); weights [3, 5] per class; use_bc: update the
-    broadcast at this step when ``step % bc_steps == 0``; ids, lanes, xs [m], vs [m/s]: the
+    broadcast (``incidents.update_broadcast``: at every round(bc_period / dt)-th step; its
+    own ``p.use_bc`` is not read); ids, lanes, xs [m], vs [m/s]: the
     vehicles on the main road (id 0 is the incident vehicle when present); cls, route,
     next_lc [s], controlled: per-id arrays (size >= max id + 1); t [s], step: the time and
     index of this step; bc: the broadcast vector (updated in place, held between updates).
@@ -74,22 +76,16 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     cap = cls.shape[0]
     front = cap
     back = cap + 1
-    L = p.veh_len
-    x = np.empty(cap + 2)
+    x = np.full(cap + 2, -INF)  # x[back] stays -INF
     v = np.zeros(cap + 2)
-    x[:] = -INF
     x[front] = INF
-    x[back] = -INF
     lane = np.zeros(cap, np.int64)
     for j in range(n):
         x[ids[j]] = xs[j]
         v[ids[j]] = vs[j]
         lane[ids[j]] = lanes[j]
-    # lanes front to back (decreasing x; equal x: lower id first, deterministic)
-    key = np.empty(n)
-    for j in range(n):
-        key[j] = -xs[j]
-    srt = np.argsort(key, kind="mergesort")
+    # lanes front to back (decreasing x; equal x: in the order given, the sort is stable)
+    srt = np.argsort(-xs, kind="mergesort")
     order = np.empty((nl, n + 2), np.int64)
     order[:, 0] = front
     cnt = np.zeros(nl, np.int64)
@@ -100,19 +96,9 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
         order[ln, cnt[ln]] = ids[j]
     for ln in range(nl):
         order[ln, cnt[ln] + 1] = back
-    bc_steps = max(1, int(round(p.bc_period / p.dt)))
-    # 1. broadcast
-    if use_bc and step % bc_steps == 0:
-        present = False
-        for j in range(n):
-            if ids[j] == 0 and cls[0] == INCIDENT:
-                present = True
-        if present:
-            detect(order, cnt, x, v, 0, p.inc_lane, L, p.queue_speed, p.queue_gap,
-                   p.bc_window, p.v0, bc)
-            add_noise(bc, p.sigma_x, p.sigma_v, seed, step // bc_steps)
-        else:
-            bc[BC_VALID] = 0.0
+    # 1. broadcast (the engine's: invalid while id 0 is not on the road)
+    if use_bc:
+        update_broadcast(p, order, cnt, x, v, step, seed, bc)
     # 2. the engine's lane-change phase (decisions, then application with re-check)
     want = np.zeros(cap, np.int64)
     cands = np.empty(n, np.int64)
@@ -138,16 +124,15 @@ LC_ASSERTIVE = 100.0
 gaps (IDM's v T + v dv / (2 sqrt(a b)), 24 m at 20 m/s) by this, so its check is only a
 backstop (it still refuses a change closer than minGap to the new leader or follower)
 and our controller's MOBIL criterion (b_safe) decides. With SUMO's default 1, SUMO refused
-43% of the requests in a 300 s stopped-incident run at 800 veh/h/lane (docs/validation.md)."""
+36-46% of the requests at 800 veh/h/lane and speeds fell 1.8-5.6% below the engine's
+(docs/validation.md, Table 3: full runs, 10 seeds, the engine's insertion); with 100 it
+refuses 0.2-0.3% in free flow (Table 2)."""
 LANE_CHANGE_MODE_NONE = 0
 """laneChangeMode of the incident vehicle: no lane changes at all."""
-
-_VARS = None  # the subscribed variables, filled on the first import of libsumo
 
 
 def import_sumo():
     """``libsumo`` (one simulation per process), or ParamError without the sumo extra."""
-    global _VARS
     try:
         # libsumo prints a pyarrow-version warning on stdout at import: keep stdout clean
         # (e.g. for JSON output) by sending it to stderr
@@ -156,10 +141,18 @@ def import_sumo():
         import sumolib  # noqa: F401  (part of the extra; the network tools need it)
     except ImportError as exc:  # pragma: no cover - depends on the installation
         raise ParamError("backend sumo: needs the sumo extra: pip install 'neolane[sumo]'") from exc
-    if _VARS is None:
-        c = libsumo.constants
-        _VARS = (c.VAR_ROAD_ID, c.VAR_LANE_INDEX, c.VAR_LANEPOSITION, c.VAR_SPEED)
     return libsumo
+
+
+def _edge_index(edges, x: float) -> int:
+    """Index in ``edges`` (the main road as (edge id, x of its start [m]) in driving order)
+    of the edge holding position x [m]: the last one starting at or before x (the first
+    when none does)."""
+    k = 0
+    for n, (_, start) in enumerate(edges):
+        if x >= start:
+            k = n
+    return k
 
 
 def sumo_binary() -> str:
@@ -218,11 +211,9 @@ class NeoController:
             raise ParamError(f"execution: must be 'changeLane' or 'moveTo', got {execution!r}")
         self.execution = execution
 
-        global _VARS
         self.sumo = sumo if sumo is not None else import_sumo()
-        if _VARS is None:  # a traci module passed in: its constants are libsumo's
-            c = self.sumo.constants
-            _VARS = (c.VAR_ROAD_ID, c.VAR_LANE_INDEX, c.VAR_LANEPOSITION, c.VAR_SPEED)
+        c = self.sumo.constants  # libsumo's and traci's are the same numbers
+        self._vars = (c.VAR_ROAD_ID, c.VAR_LANE_INDEX, c.VAR_LANEPOSITION, c.VAR_SPEED)
         self.spec = spec
         self.edges = dict(main_edges if main_edges is not None else net.main_edges(spec))
         if ramp_edge == "auto":
@@ -250,8 +241,7 @@ class NeoController:
         self.last_lane = np.full(self._cap, -1, np.int64)
         self.done = np.zeros(self._cap, np.bool_)  # left the main road (ramp) or arrived
         if incident_id is not None:
-            self.index[incident_id] = 0
-            self.cls[0] = INCIDENT
+            self.cls[0] = INCIDENT  # registered in index as 0 when it departs
         # counters (per class: HUMAN, CAV)
         self.lane_changes = np.zeros(2, np.int64)
         self.requests = 0
@@ -261,6 +251,8 @@ class NeoController:
         self.failed_ids: list[str] = []
         self.ramp_ids: list[str] = []
         self.state = None  # (ids, lanes, xs, vs) of the last observation
+        self.departed: list[str] = []  # of the last observation (see observe)
+        self.arrived: list[str] = []
         self._out_id = np.zeros(0, np.int64)
         self._out_target = np.zeros(0, np.int64)
 
@@ -290,10 +282,11 @@ class NeoController:
         road, lane, position and speed; with ``cls`` (HUMAN / CAV) our controller decides
         its lane changes (laneChangeMode ``lane_change_mode``), with None it is only seen."""
         s = self.sumo
-        if vid in self.index and vid != self.incident_id:
+        if vid in self.index:
             return self.index[vid]
-        s.vehicle.subscribe(vid, _VARS)
+        s.vehicle.subscribe(vid, self._vars)
         if vid == self.incident_id:
+            self.index[vid] = 0
             s.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE_NONE)
             return 0
         i = len(self.names)
@@ -318,26 +311,30 @@ class NeoController:
     def observe(self, t: float | None = None):
         """Register departed vehicles, read the subscriptions, count executed lane changes,
         handle off-ramp failures; returns (ids, lanes, xs, vs) of the vehicles on the main
-        road (internal ids; x [m] along the road, v [m/s]), also kept as ``self.state``."""
+        road (internal ids; x [m] along the road, v [m/s]), also kept as ``self.state``.
+        Also kept: ``departed``, the SUMO ids that departed in the last SUMO step, and
+        ``arrived``, those that arrived in it (left the simulation) while registered and
+        still on the main road (not gone by the off-ramp), the incident vehicle included."""
         s = self.sumo
         t = s.simulation.getTime() if t is None else float(t)
-        for vid in s.simulation.getDepartedIDList():
-            if vid in self.index and vid != self.incident_id:
+        self.departed = list(s.simulation.getDepartedIDList())
+        arrived = s.simulation.getArrivedIDList()
+        index = self.index
+        self.arrived = [vid for vid in arrived if vid in index and not self.done[index[vid]]]
+        for vid in self.departed:
+            if vid in index:
                 continue
-            if vid == self.incident_id:
-                self.add_vehicle(vid)
-                continue
-            kind = self.classify(vid)
+            kind = None if vid == self.incident_id else self.classify(vid)
             if kind is None:
-                self.add_vehicle(vid, None)
+                self.add_vehicle(vid)
             else:
                 self.add_vehicle(vid, kind[0], bool(kind[1]))
-        for vid in s.simulation.getArrivedIDList():
-            i = self.index.get(vid)
+        for vid in arrived:  # self.done: add_vehicle may have grown the arrays
+            i = index.get(vid)
             if i is not None:
                 self.done[i] = True
         res = s.vehicle.getAllSubscriptionResults()
-        c_road, c_lane, c_pos, c_speed = _VARS
+        c_road, c_lane, c_pos, c_speed = self._vars
         ids, lanes, xs, vs = [], [], [], []
         index, edges, ramp = self.index, self.edges, self.ramp_edge
         for vid, r in res.items():
@@ -404,11 +401,7 @@ class NeoController:
     def _main_from(self, x: float) -> list[str]:
         """The main-road edges from the one holding position x [m] to the road end."""
         names = list(self.edges)
-        k = 0
-        for n, name in enumerate(names):
-            if x >= self.edges[name]:
-                k = n
-        return names[k:]
+        return names[_edge_index(list(self.edges.items()), x):]
 
     def decide(self, t: float | None = None) -> int:
         """Update the broadcast, decide on the last observed state (time t [s]) and send
@@ -430,12 +423,13 @@ class NeoController:
                                      self.dt)
         else:  # "moveTo": at once, before SUMO's next move (as the engine; no SUMO check)
             pos = {int(i): j for j, i in enumerate(ids)}
+            edges = list(self.edges.items())
             for c in range(n_out):
                 i = int(self._out_id[c])
                 x = float(xs[pos[i]])
-                edge = self._main_from(x)[0]
+                edge, start = edges[_edge_index(edges, x)]
                 s.vehicle.moveTo(self.names[i], f"{edge}_{int(self._out_target[c])}",
-                                 x - self.edges[edge])
+                                 x - start)
         self.requests += n_out
         return n_out
 
@@ -493,7 +487,10 @@ def vtype_xml(spec: RunSpec, vid: str, max_speed: float, emergency_decel: float 
             f'sigma="0" laneChangeModel="LC2013" lcAssertive="{lc_assertive}"/>')
 
 
-def _types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Path:
+def types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Path:
+    """``directory/types.rou.xml``: the vTypes "human" and "cav" (lcAssertive
+    ``lc_assertive``), "incident" when the spec has one (slow: maxSpeed = its speed), and
+    the route "through" along the main road (:func:`vtype_xml`)."""
     from neolane.backends import sumo_network as net
 
     inc = spec.incident
@@ -505,34 +502,23 @@ def _types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Pa
         lines.append(vtype_xml(spec, "incident", spec.idm.v0))
     edges = [e for e, _ in net.main_edges(spec)]
     lines.append(f'    <route id="through" edges="{" ".join(edges)}"/>')
-    if net.has_ramp_edge(spec):
-        lines.append(f'    <route id="to_ramp" edges="{edges[0]} {net.RAMP_EDGE}"/>')
     lines.append("</routes>")
     path = directory / "types.rou.xml"
     path.write_text("\n".join(lines) + "\n")
     return path
 
 
-def _edge_at(spec: RunSpec, x: float) -> tuple[str, float]:
-    from neolane.backends import sumo_network as net
-
-    edges = net.main_edges(spec)
-    for k in range(len(edges) - 1, -1, -1):
-        if x >= edges[k][1]:
-            return edges[k][0], x - edges[k][1]
-    return edges[0][0], x
-
-
 def run_one(spec: RunSpec, seed: int, *, record: bool = False,
-            lane_change_mode: int = LANE_CHANGE_MODE_NEO,
             lc_assertive: float = LC_ASSERTIVE, insertion: str = "sumo",
             execution: str = "changeLane") -> dict:
     """One run in SUMO. insertion: "sumo" (SUMO inserts each arrival at its time with
     departPos 0, departSpeed "max") or "engine" (the engine's per-lane queues and
     insertion-speed rule computed behind the lane's last vehicle extrapolated over the
-    step, the vehicle then added with that departSpeed). lane_change_mode, lc_assertive:
-    SUMO's laneChangeMode of the controlled vehicles and lcAssertive of their vTypes;
-    execution: see :class:`NeoController`.
+    step, the vehicle then added with that departSpeed). lc_assertive: SUMO's lcAssertive
+    of the vTypes (the controlled vehicles have laneChangeMode :data:`LANE_CHANGE_MODE_NEO`);
+    execution: see :class:`NeoController`. SUMO runs with ``--collision.action warn``
+    (collisions are only counted, in the ``GUARD`` column) and
+    ``--collision.check-junctions true``.
     Returns {"metrics": raw row [N_METRICS], "controller": the NeoController,
     "inserted": list of (id, time of the state it first appears in, lane, class, route),
     "incident_positions": list of x [m] and "fcd": list of (t, id, lane, x, v) rows (both
@@ -540,13 +526,15 @@ def run_one(spec: RunSpec, seed: int, *, record: bool = False,
     from neolane.backends import sumo_network as net
 
     s = import_sumo()
+    if insertion not in ("sumo", "engine"):
+        raise ParamError(f"backend sumo: insertion must be 'sumo' or 'engine', got {insertion!r}")
     if spec.idm.accel_noise > 0.0:
         warnings.warn("backend sumo: acceleration noise is not reproduced in SUMO; the run is "
                       "noise-free (set idm.accel_noise = 0 to silence this)", stacklevel=2)
     network = net.build_network(spec)
     tmp = Path(tempfile.mkdtemp(prefix="neolane-sumo-run-"))
     try:
-        types = _types_file(spec, tmp, lc_assertive)
+        types = types_file(spec, tmp, lc_assertive)
         dt = spec.sim.dt
         steps = n_steps(spec)
         args = [sumo_binary(), "-n", str(network), "-r", str(types),
@@ -558,8 +546,7 @@ def run_one(spec: RunSpec, seed: int, *, record: bool = False,
                 "--end", str(steps * dt + 10 * dt)]
         s.start(args)
         try:
-            return _drive(s, spec, seed, steps, record, lane_change_mode, insertion,
-                          execution)
+            return _drive(s, spec, seed, steps, record, insertion, execution)
         finally:
             s.close()
     finally:
@@ -567,23 +554,24 @@ def run_one(spec: RunSpec, seed: int, *, record: bool = False,
 
 
 INCIDENT_ID = "incident"
+"""SUMO id (and vType) of the incident vehicle in :func:`run_one`."""
 
 
-def _vid(k: int) -> str:
+def vehicle_id(k: int) -> str:
     """SUMO id of arrival k (the engine's vehicle id k + 1)."""
     return f"v{k + 1}"
 
 
-def _engine_insertion(s, spec, arr, classes, queues, released, state, t_new) -> int:
+def _engine_insertion(s, spec, p, arr, classes, queues, released, state, t_new) -> int:
     """The engine's insertion rule done here: release the arrivals due by t_new into
     per-lane FIFO queues and add the head of each queue at x = 0 with the engine's
     insertion speed (``kernel.insert_speed`` behind the lane's last vehicle, as observed
-    before SUMO's move), or keep it waiting. Returns the new released count."""
+    before SUMO's move), or keep it waiting. p: the run's RUN_DTYPE record. Returns the new
+    released count."""
     while released < len(arr) and arr.times[released] <= t_new + 1e-9:
         queues[int(arr.lanes[released])].append(released)
         released += 1
     ids, lanes, xs, vs = state
-    p = pack_run(spec)[()]
     for ln, queue in enumerate(queues):
         if not queue:
             continue
@@ -598,20 +586,24 @@ def _engine_insertion(s, spec, arr, classes, queues, released, state, t_new) -> 
         if speed < 0.0:
             continue
         k = queue.pop(0)
-        vid = _vid(k)
+        vid = vehicle_id(k)
         s.vehicle.add(vid, "through", typeID="cav" if classes[vid][0] == CAV else "human",
                       depart="now", departLane=str(ln), departPos="0",
                       departSpeed=repr(float(speed)))
     return released
 
 
-def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool, lc_mode: int,
+def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
            insertion: str = "sumo", execution: str = "changeLane") -> dict:
+    from neolane.backends import sumo_network as net
+
     arr = schedule(spec, seed)
     inc = spec.incident
     dt = spec.sim.dt
     if inc.kind != "none":
-        edge, pos = _edge_at(spec, inc.pos)
+        edges = net.main_edges(spec)
+        edge, start = edges[_edge_index(edges, inc.pos)]
+        pos = inc.pos - start
         speed = 0.0 if inc.kind == "stopped" else inc.speed
         s.vehicle.add(INCIDENT_ID, "through", typeID="incident", depart="0",
                       departLane=str(inc.lane), departPos=repr(pos), departSpeed=repr(speed))
@@ -620,7 +612,7 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool, lc_mode: int,
                               duration=1e9, startPos=max(0.0, pos - 1.0))
     classes = {}
     for k in range(len(arr)):
-        vid = _vid(k)
+        vid = vehicle_id(k)
         cls = int(arr.classes[k])
         routed = int(arr.routes[k]) == RAMP
         classes[vid] = (cls, routed)
@@ -632,7 +624,7 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool, lc_mode: int,
     released = 0
     ctl = NeoController(spec, incident_id=INCIDENT_ID if inc.kind != "none" else None,
                         classify=lambda vid: classes[vid], sumo=s, seed=seed,
-                        lane_change_mode=lc_mode, execution=execution)
+                        execution=execution)
     out = np.zeros(N_METRICS)
     inserted, incident_positions, fcd = [], [], []
     v0 = spec.idm.v0
@@ -646,16 +638,14 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool, lc_mode: int,
     s.simulationStep()  # SUMO call 0: the initial insertion at t = 0
     for k in range(steps + 1):
         t = k * dt  # the state after the step that ended at t
-        for vid in s.simulation.getArrivedIDList():
-            if vid == INCIDENT_ID:
-                incident_exited = True
-                continue
-            i = ctl.index.get(vid)
-            if i is not None and not ctl.done[i]:
-                count(classes[vid][0], EXITED_END)
-        departed = [v for v in s.simulation.getDepartedIDList() if v != INCIDENT_ID]
         collisions += s.simulation.getCollidingVehiclesNumber()
         ids, lanes, xs, vs = ctl.observe(t)
+        for vid in ctl.arrived:  # at the road end (or the incident vehicle)
+            if vid == INCIDENT_ID:
+                incident_exited = True
+            else:
+                count(classes[vid][0], EXITED_END)
+        departed = [v for v in ctl.departed if v != INCIDENT_ID]
         pos = {int(i): j for j, i in enumerate(ids)}
         new = np.zeros(0, np.int64)
         if departed:
@@ -685,8 +675,8 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool, lc_mode: int,
             break
         ctl.decide(t)
         if insertion == "engine":
-            released = _engine_insertion(s, spec, arr, classes, queues, released, ctl.state,
-                                         t + dt)
+            released = _engine_insertion(s, spec, ctl.p, arr, classes, queues, released,
+                                         ctl.state, t + dt)
         s.simulationStep()
     for c in (HUMAN, CAV):
         out[c * N_PER_CLASS + LANE_CHANGES] = ctl.lane_changes[c]
@@ -705,9 +695,10 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool, lc_mode: int,
 
 def _speed_sums(out, ctl, ids, vs, new) -> None:
     """Speed sums of the step that just ended: every vehicle on the main road except the
-    incident vehicle and the vehicles inserted in that step."""
+    incident vehicle and the vehicles inserted in that step (the incident vehicle, id 0, is
+    never controlled)."""
     cls = ctl.cls[ids]
-    keep = (ids != 0) & (cls >= 0) & (ctl.controlled[ids] == 1)
+    keep = ctl.controlled[ids] == 1
     if new.shape[0]:
         keep &= ~np.isin(ids, new)
     for c in (HUMAN, CAV):
@@ -717,14 +708,12 @@ def _speed_sums(out, ctl, ids, vs, new) -> None:
 
 
 def run_sumo(spec: RunSpec, seeds: list[int], *, insertion: str = "sumo",
-             lc_assertive: float | None = None) -> np.ndarray:
+             lc_assertive: float = LC_ASSERTIVE) -> np.ndarray:
     """Simulate ``spec`` in SUMO for each seed; the raw metric matrix [len(seeds),
     layout.N_METRICS] with the engine's column definitions (``metrics.run_metrics`` works
-    on each row). Runs one after the other in this process (libsumo: one at a time)."""
+    on each row). Runs one after the other in this process (libsumo: one at a time);
+    insertion, lc_assertive: see :func:`run_one`."""
     import_sumo()
-    if insertion not in ("sumo", "engine"):
-        raise ParamError(f"backend sumo: insertion must be 'sumo' or 'engine', got {insertion!r}")
-    la = LC_ASSERTIVE if lc_assertive is None else lc_assertive
-    rows = [run_one(spec, int(seed), insertion=insertion, lc_assertive=la)["metrics"]
+    rows = [run_one(spec, int(seed), insertion=insertion, lc_assertive=lc_assertive)["metrics"]
             for seed in seeds]
     return np.asarray(rows, np.float64).reshape(len(rows), N_METRICS)

@@ -1,4 +1,5 @@
-"""SUMO network and vehicle types of a neolane road, generated with netconvert.
+"""SUMO network of a neolane road, generated with netconvert (the vehicle types are
+made in ``neolane.backends.sumo``: ``vtype_xml``, ``types_file``).
 
 The road is straight along the x axis, lane 0 (SUMO's lane index 0) is the rightmost:
 
