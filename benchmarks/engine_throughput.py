@@ -23,12 +23,12 @@ import numpy as np
 from neolane import engine, scenarios
 from neolane.drivers import MODELS
 from neolane.engine import layout as L
-from neolane.params import SimParams
 
 
 def vehicle_steps(raw: np.ndarray) -> float:
     """Total vehicle-steps of a batch (incident vehicle excluded)."""
-    return float(raw[:, L.VEH_STEPS].sum() + raw[:, L.N_PER_CLASS + L.VEH_STEPS].sum())
+    return float(raw[:, L.HUMAN * L.N_PER_CLASS + L.VEH_STEPS].sum()
+                 + raw[:, L.CAV * L.N_PER_CLASS + L.VEH_STEPS].sum())
 
 
 def batch_rate(spec, batch: int, threads: int, r: int) -> float:
@@ -43,7 +43,7 @@ def reference_rate(spec, horizon: float) -> float:
     """Vehicle-steps/s of the plain-Python reference stepper over a shorter horizon."""
     from neolane.reference import run_reference
 
-    short = spec.replace(sim=SimParams(dt=spec.sim.dt, horizon=horizon))
+    short = spec.replace(sim=dataclasses.replace(spec.sim, horizon=horizon))
     t0 = time.perf_counter()
     rec = run_reference(short, seed=0, record_every=10 ** 9)
     return vehicle_steps(rec.metrics[None, :]) / (time.perf_counter() - t0)

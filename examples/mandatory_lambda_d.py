@@ -12,8 +12,8 @@ import dataclasses
 
 from neolane import engine, scenarios
 from neolane.drivers import cav_weights
-from neolane.engine import layout as L
 from neolane.experiments.paper import INFLOWS
+from neolane.metrics import run_metrics
 
 CASES = {
     "NEO, lambda_d = 100 (default)": cav_weights("neo"),
@@ -26,16 +26,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=40, help="seeds per inflow")
     seeds = list(range(parser.parse_args().seeds))
-    cav = L.CAV * L.N_PER_CLASS
     for name, weights in CASES.items():
         failures = exits = 0.0
         for inflow in INFLOWS:
             base = scenarios.mandatory(inflow=inflow)
             spec = base.replace(demand=dataclasses.replace(base.demand, penetration=0.2),
                                 cav=weights)
-            raw = engine.simulate([spec] * len(seeds), seeds)
-            failures += raw[:, cav + L.FAILURES].sum()
-            exits += raw[:, cav + L.EXITED_RAMP].sum()
+            for row in engine.simulate([spec] * len(seeds), seeds):
+                m = run_metrics(row, spec.road.n_lanes)
+                failures += m["failures_cav"]
+                exits += m["exited_ramp_cav"]
         print(f"{name:<30} CAV failure rate {failures / (failures + exits):.3f} "
               f"({failures:.0f} of {failures + exits:.0f})")
 

@@ -19,6 +19,7 @@ from neolane.params import ParamError
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+OUTPUT_SUFFIXES = {"trajectories": (".csv", ".parquet"), "plot": (".png", ".svg", ".pdf")}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -114,8 +115,7 @@ def settings_from_args(args: argparse.Namespace) -> dict:
     settings = config.merge(settings, given)
     for text in args.set:
         section, fname, value = config.parse_assignment(text)
-        settings = config.merge(settings, {section: {fname: value}} if section in config.SECTIONS
-                                else {section: value})
+        settings = config.merge(settings, {section: {fname: value}})
     return settings
 
 
@@ -160,17 +160,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``neolane run``: simulate, print the summary, write the optional outputs."""
     settings = settings_from_args(args)
     spec = config.resolve(settings)
-    for key in ("trajectories", "plot"):
-        if settings[key] and Path(settings[key]).suffix not in (
-                (".csv", ".parquet") if key == "trajectories" else (".png", ".svg", ".pdf")):
-            allowed = ".csv, .parquet" if key == "trajectories" else ".png, .svg, .pdf"
-            raise ParamError(f"{key}: file must end in {allowed}, got {settings[key]!r}")
+    for key, suffixes in OUTPUT_SUFFIXES.items():
+        if settings[key] and Path(settings[key]).suffix not in suffixes:
+            raise ParamError(f"{key}: file must end in {', '.join(suffixes)}, "
+                             f"got {settings[key]!r}")
 
     from neolane import engine, metrics
 
     seeds = list(range(settings["seed"], settings["seed"] + settings["seeds"]))
     if settings["backend"] == "sumo":
-        for key in ("trajectories", "plot"):
+        for key in OUTPUT_SUFFIXES:
             if settings[key]:
                 raise ParamError(f"{key}: only with --backend engine")
         from neolane.backends.sumo import run_sumo
@@ -194,11 +193,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             from neolane.plots import time_space
 
             path = Path(settings["plot"])
-            path.parent.mkdir(parents=True, exist_ok=True)
             title = (f"{settings['scenario']} ({spec.incident.kind} incident), "
                      f"{spec.demand.inflow:g} veh/h/lane, penetration {spec.demand.penetration:g}"
                      f" ({settings['model']}), seed {seeds[0]}")
-            time_space(rec, path, spec.road.n_lanes, title, spec.idm.v0)
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                time_space(rec, path, spec.road.n_lanes, title, spec.idm.v0)
+            except OSError as e:
+                raise ParamError(f"plot: cannot write {path}: {e}") from None
             written.append(path)
     for path in written:
         cfg = Path(f"{path}.config.toml")
@@ -219,14 +221,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _execute(runs, store_path: Path, args) -> int:
-    import numba
-
-    from neolane.experiments.executor import Interrupted, execute
+    from neolane.experiments.executor import Interrupted, check_jobs, execute
     from neolane.experiments.store import Store
 
-    cores = numba.config.NUMBA_NUM_THREADS
-    if args.jobs is not None and not 1 <= args.jobs <= cores:
-        raise ParamError(f"jobs: must be in [1, {cores}], got {args.jobs}")
+    check_jobs(args.jobs)  # before the store is created
     with Store(store_path) as store:
         try:
             n = execute(runs, store, jobs=args.jobs, ray_address=args.ray,

@@ -9,6 +9,7 @@ to every output is of this form and can be passed back with ``--config``.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass
 
@@ -131,6 +132,8 @@ def parse_assignment(text: str) -> tuple[str, str, object]:
     section, dot, fname = key.strip().partition(".")
     if not sep or not dot or not fname:
         raise ParamError(f"set: expected section.field=value, got {text!r}")
+    if section not in SECTIONS:
+        raise ParamError(f"set: SECTION must be one of {', '.join(SECTIONS)}, got {section!r}")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -188,8 +191,9 @@ def resolve(settings: dict) -> RunSpec:
     if settings["sumo_insertion"] not in ("engine", "sumo"):
         raise ParamError(f"sumo_insertion: must be engine or sumo, "
                          f"got {settings['sumo_insertion']!r}")
-    if settings["record_every"] <= 0:
-        raise ParamError(f"record_every: must be > 0 [s], got {settings['record_every']}")
+    if not (math.isfinite(settings["record_every"]) and settings["record_every"] > 0):
+        raise ParamError(f"record_every: must be a finite number > 0 [s], "
+                         f"got {settings['record_every']}")
     return apply_overrides(spec, settings["overrides"])
 
 

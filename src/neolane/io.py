@@ -69,8 +69,11 @@ def lane_change_path(path: str | Path) -> Path:
 def write_recording(path: str | Path, rec: Recording) -> list[Path]:
     """Write trajectories to ``path`` and the lane changes beside it; the paths written."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_table(path, fcd_table(rec))
     lc_path = lane_change_path(path)
-    write_table(lc_path, lane_change_table(rec))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_table(path, fcd_table(rec))
+        write_table(lc_path, lane_change_table(rec))
+    except OSError as e:
+        raise ParamError(f"trajectories: cannot write {path}: {e}") from None
     return [path, lc_path]

@@ -16,12 +16,19 @@ ENGINE = "neolane-numba"
 
 
 class Interrupted(Exception):
-    """A sweep stopped by Ctrl-C after committing ``done`` runs."""
+    """A sweep stopped by Ctrl-C; the message says how many runs were committed."""
 
     def __init__(self, done: int, pending: int):
         super().__init__(f"interrupted: {done} runs committed, {pending} not run")
-        self.done = done
-        self.pending = pending
+
+
+def check_jobs(jobs: int | None) -> None:
+    """ParamError unless ``jobs`` (local threads) is None or in [1, cores]."""
+    import numba
+
+    cores = numba.config.NUMBA_NUM_THREADS
+    if jobs is not None and not 1 <= jobs <= cores:
+        raise ParamError(f"jobs: must be in [1, {cores}], got {jobs}")
 
 
 def simulate_batch(specs: list, seeds: list[int]) -> tuple[np.ndarray, float]:
@@ -58,6 +65,7 @@ def execute(runs: list[Run], store: Store, jobs: int | None = None, ray_address:
     """
     from tqdm import tqdm
 
+    check_jobs(jobs)
     done = store.keys()
     pending = [r for r in runs if r.key not in done]
     if not pending:
@@ -65,54 +73,57 @@ def execute(runs: list[Run], store: Store, jobs: int | None = None, ray_address:
     import numba
 
     if jobs is not None:
-        if jobs < 1 or jobs > numba.config.NUMBA_NUM_THREADS:
-            raise ParamError(f"jobs: must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {jobs}")
         numba.set_num_threads(jobs)
     threads = numba.get_num_threads()
     size = batch_size or 32 * threads  # a commit costs a WAL flush (~15 ms): not too many
     batches = _batches(pending, size)
+    results = _local(batches) if ray_address is None else _ray(batches, ray_address)
     bar = tqdm(total=len(runs), initial=len(runs) - len(pending), unit="run",
                desc="runs", disable=not progress, smoothing=0.1)
     finished = 0
     try:
-        if ray_address is None:
-            for batch in batches:
-                raw, wall = simulate_batch([r.spec for r in batch], [r.seed for r in batch])
-                store.insert(_rows(batch, raw, wall))
-                finished += len(batch)
-                bar.update(len(batch))
-        else:
-            finished = _execute_ray(batches, store, ray_address, bar)
+        for batch, raw, wall in results:
+            store.insert(_rows(batch, raw, wall))
+            finished += len(batch)
+            bar.update(len(batch))
     except KeyboardInterrupt:
         raise Interrupted(finished, len(pending) - finished) from None
     finally:
+        results.close()
         bar.close()
     return finished
 
 
-def _execute_ray(batches: list[list[Run]], store: Store, address: str, bar) -> int:
+def _local(batches: list[list[Run]]):
+    """(batch, raw, wall) of each batch, simulated on the local cores."""
+    for batch in batches:
+        raw, wall = simulate_batch([r.spec for r in batch], [r.seed for r in batch])
+        yield batch, raw, wall
+
+
+def _ray(batches: list[list[Run]], address: str):
+    """(batch, raw, wall) of each batch as its Ray task finishes; unfinished tasks are
+    cancelled when the caller stops early."""
     try:
         import ray
     except ImportError:
         raise ParamError("ray: needs the cluster extra: pip install 'neolane[cluster]'") from None
     if not ray.is_initialized():
-        if address == "local":
-            ray.init(include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
+        try:
+            if address == "local":
+                ray.init(include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(address=address, log_to_driver=False)
+        except (ConnectionError, ValueError, RuntimeError) as e:
+            raise ParamError(f"ray: cannot connect to {address!r}: {e}") from None
     task = ray.remote(simulate_batch)
     futures = {task.remote([r.spec for r in b], [r.seed for r in b]): b for b in batches}
-    finished = 0
     try:
         while futures:
             ready, _ = ray.wait(list(futures), num_returns=1)
             batch = futures.pop(ready[0])
             raw, wall = ray.get(ready[0])
-            store.insert(_rows(batch, raw, wall))
-            finished += len(batch)
-            bar.update(len(batch))
-    except KeyboardInterrupt:
+            yield batch, raw, wall
+    finally:
         for f in futures:
             ray.cancel(f, force=True)
-        raise
-    return finished

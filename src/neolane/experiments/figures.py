@@ -6,12 +6,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from neolane.experiments import paper
 from neolane.experiments.paper import (
-    BASELINE, BASE_PENETRATION, CAV_MODELS, INCIDENTS, INFLOWS, MANDATORY_NEO, PENETRATIONS,
-    SIGMA_V, SIGMA_X, Results,
+    BASELINE, BASE_PENETRATION, CAV_MODELS, INFLOWS, MANDATORY_NEO, PENETRATIONS, SIGMA_V,
+    SIGMA_X, Results,
 )
 
+SPEEDS = (("avg_speed_all", "all vehicles"), ("avg_speed_cav", "CAVs"))
 COLORS = {"Altruistic MOBIL": "tab:blue", "NEO (λp = 0)": "tab:green",
           "NEO (λp = 1)": "tab:red", "human-only": "tab:gray"}
 
@@ -55,24 +55,24 @@ def model_parameters(res: Results, out: Path) -> tuple[list[Path], list[list[str
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     table = [["incident", "inflow [veh/h/lane]", "model", "gain all [%]", "gain CAVs [%]"]]
     for i, inc in enumerate(("slow", "stopped")):
-        for j, (metric, what) in enumerate((("avg_speed_all", "all vehicles"),
-                                            ("avg_speed_cav", "CAVs"))):
+        gains = {(name, metric): [res.gains(model, metric, scenario="discretionary", incident=inc,
+                                            inflow=q, penetration=BASE_PENETRATION)
+                                  for q in INFLOWS]
+                 for name, model in CAV_MODELS.items() for metric, _ in SPEEDS}
+        for j, (metric, what) in enumerate(SPEEDS):
             ax = axes[i, j]
-            for k, (name, model) in enumerate(CAV_MODELS.items()):
-                stats = [res.gains(model, metric, scenario="discretionary", incident=inc,
-                                   inflow=q, penetration=BASE_PENETRATION) for q in INFLOWS]
-                _errorbar(ax, INFLOWS, stats, name, COLORS[name], offset=(k - 1) * 15)
+            for k, name in enumerate(CAV_MODELS):
+                _errorbar(ax, INFLOWS, gains[name, metric], name, COLORS[name],
+                          offset=(k - 1) * 15)
             ax.axhline(0.0, color="k", lw=0.8)
             ax.set_title(f"{inc} incident: {what}")
             ax.set_ylabel("avg. speed gain over human-only [%]")
             if i == 1:
                 ax.set_xlabel("inflow [veh/h/lane]")
-        for q in INFLOWS:
-            for name, model in CAV_MODELS.items():
-                kw = dict(scenario="discretionary", incident=inc, inflow=q,
-                          penetration=BASE_PENETRATION)
-                table.append([inc, f"{q:g}", name, _fmt(res.gains(model, "avg_speed_all", **kw)),
-                              _fmt(res.gains(model, "avg_speed_cav", **kw))])
+        for iq, q in enumerate(INFLOWS):
+            for name in CAV_MODELS:
+                table.append([inc, f"{q:g}", name, _fmt(gains[name, "avg_speed_all"][iq]),
+                              _fmt(gains[name, "avg_speed_cav"][iq])])
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"Effect of the model parameters (discretionary, {BASE_PENETRATION:.0%} CAVs; "
                  "mean and 95% CI over runs)")
@@ -84,23 +84,21 @@ def penetration(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     table = [["penetration", "model", "gain all [%]", "gain CAVs [%]"]]
-    for j, (metric, what) in enumerate((("avg_speed_all", "all vehicles"),
-                                        ("avg_speed_cav", "CAVs"))):
-        for k, (name, model) in enumerate(CAV_MODELS.items()):
-            stats = [res.gains(model, metric, scenario="discretionary", penetration=p)
-                     for p in PENETRATIONS]
-            _errorbar(axes[j], PENETRATIONS, stats, name, COLORS[name], offset=(k - 1) * 0.008)
+    gains = {(name, metric): [res.gains(model, metric, scenario="discretionary", penetration=p)
+                              for p in PENETRATIONS]
+             for name, model in CAV_MODELS.items() for metric, _ in SPEEDS}
+    for j, (metric, what) in enumerate(SPEEDS):
+        for k, name in enumerate(CAV_MODELS):
+            _errorbar(axes[j], PENETRATIONS, gains[name, metric], name, COLORS[name],
+                      offset=(k - 1) * 0.008)
         axes[j].axhline(0.0, color="k", lw=0.8)
         axes[j].set_title(what)
         axes[j].set_xlabel("CAV penetration rate [-]")
         axes[j].set_ylabel("avg. speed gain over human-only [%]")
-    for p in PENETRATIONS:
-        for name, model in CAV_MODELS.items():
-            table.append([f"{p:g}", name,
-                          _fmt(res.gains(model, "avg_speed_all", scenario="discretionary",
-                                         penetration=p)),
-                          _fmt(res.gains(model, "avg_speed_cav", scenario="discretionary",
-                                         penetration=p))])
+    for ip, p in enumerate(PENETRATIONS):
+        for name in CAV_MODELS:
+            table.append([f"{p:g}", name, _fmt(gains[name, "avg_speed_all"][ip]),
+                          _fmt(gains[name, "avg_speed_cav"][ip])])
     axes[0].legend(fontsize=8)
     fig.suptitle("Effect of the penetration rate (discretionary; averaged over inflows and "
                  "incidents; 95% CI)")
@@ -113,16 +111,22 @@ def mandatory(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     table = [["penetration", "model", "avg speed all [m/s]", "failure all", "failure humans",
               "failure CAVs"]]
-    series = (("human-only", BASELINE, "all", "tab:gray"),
-              ("NEO: all", MANDATORY_NEO, "all", "tab:red"),
-              ("NEO: humans", MANDATORY_NEO, "human", "tab:orange"),
-              ("NEO: CAVs", MANDATORY_NEO, "cav", "tab:purple"))
-    for k, (label, model, group, color) in enumerate(series):
-        kw = dict(scenario="mandatory")
-        speed = [res.level(model, f"avg_speed_{group}", penetration=p, **kw) for p in PENETRATIONS]
-        fail = [res.failure_rate(model, group, penetration=p, **kw) for p in PENETRATIONS]
-        _errorbar(axes[0], PENETRATIONS, speed, label, color, offset=(k - 1.5) * 0.006)
-        _errorbar(axes[1], PENETRATIONS, fail, label, color, offset=(k - 1.5) * 0.006)
+    models = {"human-only": BASELINE, "NEO": MANDATORY_NEO}
+    groups = ("all", "human", "cav")
+    fail = {(name, g): [res.failure_rate(model, g, scenario="mandatory", penetration=p)
+                        for p in PENETRATIONS] for name, model in models.items() for g in groups}
+    speed = {}
+    series = (("human-only", "human-only", "all", "tab:gray"),
+              ("NEO: all", "NEO", "all", "tab:red"),
+              ("NEO: humans", "NEO", "human", "tab:orange"),
+              ("NEO: CAVs", "NEO", "cav", "tab:purple"))
+    for k, (label, name, group, color) in enumerate(series):
+        speed[name, group] = [res.level(models[name], f"avg_speed_{group}", scenario="mandatory",
+                                        penetration=p) for p in PENETRATIONS]
+        _errorbar(axes[0], PENETRATIONS, speed[name, group], label, color,
+                  offset=(k - 1.5) * 0.006)
+        _errorbar(axes[1], PENETRATIONS, fail[name, group], label, color,
+                  offset=(k - 1.5) * 0.006)
     axes[0].set_ylabel("average speed [m/s]")
     axes[1].set_ylabel("off-ramp failure rate [-]")
     for ax in axes:
@@ -131,12 +135,10 @@ def mandatory(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
     axes[0].set_title("average speed")
     axes[1].set_title("off-ramp failure rate")
     fig.suptitle("Mandatory overtaking (averaged over inflows; 95% CI over seeds)")
-    for p in PENETRATIONS:
-        for label, model in (("human-only", BASELINE), ("NEO", MANDATORY_NEO)):
-            kw = dict(scenario="mandatory", penetration=p)
-            table.append([f"{p:g}", label, _fmt(res.level(model, "avg_speed_all", **kw)),
-                          *(_fmt(res.failure_rate(model, g, **kw))
-                            for g in ("all", "human", "cav"))])
+    for ip, p in enumerate(PENETRATIONS):
+        for name in models:
+            table.append([f"{p:g}", name, _fmt(speed[name, "all"][ip]),
+                          *(_fmt(fail[name, g][ip]) for g in groups)])
     return _save(fig, out, "fig3_mandatory"), table
 
 
@@ -150,22 +152,24 @@ def detection(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
     labels = [f"{sx:g} m\n{sv:g} m/s" for sx, sv in combos]
     table = [["sigma_x [m]", "sigma_v [m/s]", "disc. gain all [%]", "disc. gain CAVs [%]",
               "mand. avg speed [m/s]", "mand. failure CAVs", "mand. failure humans"]]
-    for metric, name, color in (("avg_speed_all", "all vehicles", "tab:red"),
-                                ("avg_speed_cav", "CAVs", "tab:purple")):
-        stats = [res.gains(neo, metric, scenario="discretionary", penetration=BASE_PENETRATION,
-                           sigma_x=sx, sigma_v=sv) for sx, sv in combos]
-        _errorbar(axes[0], xs, stats, name, color)
+    d = dict(scenario="discretionary", penetration=BASE_PENETRATION)
+    m = dict(scenario="mandatory", penetration=BASE_PENETRATION)
+    gains = {metric: [res.gains(neo, metric, sigma_x=sx, sigma_v=sv, **d) for sx, sv in combos]
+             for metric, _ in SPEEDS}
+    speed = [res.level(MANDATORY_NEO, "avg_speed_all", sigma_x=sx, sigma_v=sv, **m)
+             for sx, sv in combos]
+    fail = {g: [res.failure_rate(MANDATORY_NEO, g, sigma_x=sx, sigma_v=sv, **m)
+                for sx, sv in combos] for g in ("cav", "human")}
+    for (metric, name), color in zip(SPEEDS, ("tab:red", "tab:purple")):
+        _errorbar(axes[0], xs, gains[metric], name, color)
     axes[0].axhline(0.0, color="k", lw=0.8)
     axes[0].set_ylabel("avg. speed gain over human-only [%]")
     axes[0].set_title("discretionary, NEO (λp = 1)")
-    kw = dict(scenario="mandatory", penetration=BASE_PENETRATION)
-    _errorbar(axes[1], xs, [res.level(MANDATORY_NEO, "avg_speed_all", sigma_x=sx, sigma_v=sv,
-                                      **kw) for sx, sv in combos], "all vehicles", "tab:red")
+    _errorbar(axes[1], xs, speed, "all vehicles", "tab:red")
     axes[1].set_ylabel("average speed [m/s]")
     axes[1].set_title("mandatory, NEO: average speed")
     for group, name, color in (("cav", "CAVs", "tab:purple"), ("human", "humans", "tab:orange")):
-        _errorbar(axes[2], xs, [res.failure_rate(MANDATORY_NEO, group, sigma_x=sx, sigma_v=sv,
-                                                 **kw) for sx, sv in combos], name, color)
+        _errorbar(axes[2], xs, fail[group], name, color)
     axes[2].set_ylabel("off-ramp failure rate [-]")
     axes[2].set_title("mandatory, NEO: failure rate")
     for ax in axes:
@@ -174,17 +178,11 @@ def detection(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
         ax.legend(fontsize=8)
     fig.suptitle(f"Effect of incident detection errors ({BASE_PENETRATION:.0%} CAVs; averaged "
                  "over inflows (and incidents); 95% CI)")
-    for sx, sv in combos:
-        d = dict(scenario="discretionary", penetration=BASE_PENETRATION, sigma_x=sx, sigma_v=sv)
-        m = dict(kw, sigma_x=sx, sigma_v=sv)
-        table.append([f"{sx:g}", f"{sv:g}", _fmt(res.gains(neo, "avg_speed_all", **d)),
-                      _fmt(res.gains(neo, "avg_speed_cav", **d)),
-                      _fmt(res.level(MANDATORY_NEO, "avg_speed_all", **m)),
-                      _fmt(res.failure_rate(MANDATORY_NEO, "cav", **m)),
-                      _fmt(res.failure_rate(MANDATORY_NEO, "human", **m))])
+    for i, (sx, sv) in enumerate(combos):
+        table.append([f"{sx:g}", f"{sv:g}", *(_fmt(gains[metric][i]) for metric, _ in SPEEDS),
+                      _fmt(speed[i]), _fmt(fail["cav"][i]), _fmt(fail["human"][i])])
     return _save(fig, out, "fig4_detection"), table
 
 
 FIGURES = {"params": model_parameters, "penetration": penetration, "mandatory": mandatory,
            "detection": detection}
-__all__ = ["FIGURES", "paper", "INCIDENTS"]

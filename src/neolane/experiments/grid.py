@@ -1,6 +1,8 @@
 """Sweeps: a base of run settings (the ``neolane run`` options) times a factorial grid,
-times a list of seeds. Every run is keyed by its fully resolved RunSpec and its seed, so
-the same run asked for by two sweeps is simulated once."""
+times a list of seeds. Every run is keyed by the hash of its fully resolved RunSpec and its
+seed, not by its settings: two grid points with the same resolved parameters (e.g. model
+labels whose weights coincide) are one run, labelled by the first; a run already in the
+store a sweep writes to (from this sweep or an earlier one) is not simulated again."""
 
 from __future__ import annotations
 
@@ -20,7 +22,12 @@ RUN_SETTINGS = ("scenario", "incident", "inflow", "penetration", "routed_share",
 
 @dataclass(frozen=True)
 class Run:
-    """One run: its key, its settings (RUN_SETTINGS and overrides), spec and seed."""
+    """One run: its key, its settings, spec and seed.
+
+    settings: the value of each of RUN_SETTINGS (the option default where not given; None
+    means the scenario's or model's default), for labelling and grouping; parameter
+    sections are not included: ``spec`` is what is simulated.
+    """
 
     key: str
     settings: dict

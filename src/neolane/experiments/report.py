@@ -7,8 +7,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from neolane.experiments.paper import (
-    BASELINE, BASE_PENETRATION, CAV_MODELS, EXPERIMENTS, MANDATORY_NEO, PENETRATIONS, SIGMA_V,
-    SIGMA_X, Results,
+    BASELINE, BASE_PENETRATION, CAV_MODELS, EXPERIMENTS, INCIDENTS, MANDATORY_NEO, PENETRATIONS,
+    SIGMA_V, SIGMA_X, Results,
 )
 
 ALT, NEO0, NEO1 = (CAV_MODELS[k] for k in CAV_MODELS)
@@ -54,7 +54,7 @@ def _parameter_findings(res: Results) -> list[tuple[str, str, str]]:
     per_inc = {inc: {name: (res.gains(m, "avg_speed_all", incident=inc, **d),
                             res.gains(m, "avg_speed_cav", incident=inc, **d))
                      for name, m in (("alt", ALT), ("neo0", NEO0), ("neo1", NEO1))}
-               for inc in ("stopped", "slow")}
+               for inc in INCIDENTS}
 
     def nums(key):
         return "; ".join(f"{inc}: all {_g(v[key][0])}, CAVs {_g(v[key][1])}"
@@ -83,16 +83,14 @@ def _parameter_findings(res: Results) -> list[tuple[str, str, str]]:
 
 def _penetration_findings(res: Results) -> list[tuple[str, str, str]]:
     out = []
-    pen = {name: [res.gains(m, "avg_speed_all", scenario="discretionary", penetration=p)
-                  for p in PENETRATIONS] for name, m in CAV_MODELS.items()}
-    best = [pen["NEO (λp = 1)"][i]["mean"] >= max(pen[n][i]["mean"] for n in pen)
-            for i in range(len(PENETRATIONS))]
-    grows = pen["NEO (λp = 1)"][-1]["mean"] > pen["NEO (λp = 1)"][0]["mean"]
+    alt, neo0, neo1 = ([res.gains(m, "avg_speed_all", scenario="discretionary", penetration=p)
+                        for p in PENETRATIONS] for m in (ALT, NEO0, NEO1))
+    best = [n1["mean"] >= max(a["mean"], n0["mean"]) for a, n0, n1 in zip(alt, neo0, neo1)]
+    grows = neo1[-1]["mean"] > neo1[0]["mean"]
     out.append(("With penetration, NEO (λp = 1) outperforms the other models at every rate "
                 "and its gain grows", _verdict([all(best), grows]),
                 "NEO (λp = 1) total gain by penetration: "
-                + ", ".join(f"{p:g}: {s['mean']:+.2f}%" for p, s in
-                            zip(PENETRATIONS, pen["NEO (λp = 1)"]))
+                + ", ".join(f"{p:g}: {s['mean']:+.2f}%" for p, s in zip(PENETRATIONS, neo1))
                 + f"; best at {sum(best)}/{len(best)} rates"))
     return out
 
@@ -115,9 +113,8 @@ def _mandatory_findings(res: Results) -> list[tuple[str, str, str]]:
 def _detection_findings(res: Results) -> list[tuple[str, str, str]]:
     out = []
     d = dict(scenario="discretionary", penetration=BASE_PENETRATION)
-    neo1 = CAV_MODELS["NEO (λp = 1)"]
-    clean = res.gains(neo1, "avg_speed_all", sigma_x=0.0, sigma_v=0.0, **d)
-    noisy = res.gains(neo1, "avg_speed_all", sigma_x=max(SIGMA_X), sigma_v=max(SIGMA_V), **d)
+    clean = res.gains(NEO1, "avg_speed_all", sigma_x=0.0, sigma_v=0.0, **d)
+    noisy = res.gains(NEO1, "avg_speed_all", sigma_x=max(SIGMA_X), sigma_v=max(SIGMA_V), **d)
     md = dict(scenario="mandatory", penetration=BASE_PENETRATION)
     f0 = res.failure_rate(MANDATORY_NEO, "cav", sigma_x=0.0, sigma_v=0.0, **md)
     f1 = res.failure_rate(MANDATORY_NEO, "cav", sigma_x=max(SIGMA_X), sigma_v=max(SIGMA_V),
@@ -139,10 +136,9 @@ def _md_table(rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def write(out: Path, res: Results, figures: dict, n_runs: int, wall: float,
-          title: str = "neolane reproduction") -> Path:
+def write(out: Path, res: Results, figures: dict, n_runs: int, wall: float) -> Path:
     """Write ``report.md`` in ``out``; figures: name -> (paths, table)."""
-    lines = [f"# {title}", "",
+    lines = ["# neolane reproduction", "",
              f"{n_runs} runs per point; {len(res.rows)} runs; this invocation took "
              f"{wall:.0f} s of wall time.", "",
              "Gains are paired differences against the human-only baseline (same seed: same "
