@@ -9,7 +9,8 @@ one thread): the discretionary task with a stopped incident, 1200 veh/h/lane, 12
     options, and its
     vTypes have SUMO's default lcAssertive 1;
 (b) SUMO with our controller through libsumo (``neolane.backends.sumo.run_sumo``);
-(c) the engine, one run on one thread (human-only and NEO at 20%), best of 10x as many.
+(c) the engine, one run on one thread (human-only and NEO at 20%), 10 runs per round.
+All three are measured in rounds (--repeat), best of the rounds.
 Needs the sumo extra (pip install 'neolane[sumo]').
 """
 
@@ -66,37 +67,39 @@ def sumo_alone_seconds(spec, seed: int) -> tuple[float, str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=3, help="best of N (default: 3)")
+    parser.add_argument("--repeat", type=int, default=3, help="rounds, best of N (default: 3)")
     args = parser.parse_args()
     numba.set_num_threads(1)
     base = scenarios.discretionary("stopped", inflow=1200.0)
     quiet = base.replace(idm=dataclasses.replace(base.idm, accel_noise=0.0))
     neo = base.replace(demand=dataclasses.replace(base.demand, penetration=0.2),
                        cav=MODELS["neo"])
-    engine.simulate([base], [0])
-    eng = {}
-    for name, spec in (("human-only", base), ("NEO 20%", neo)):
-        # an engine run is ~50x shorter than SUMO's: 10x the repeats (and one warm-up run)
-        # cost little and keep one slow time slice of the VM from deciding the ratio
-        best = min(_timed(lambda: engine.simulate([spec], [0]))
-                   for _ in range(10 * args.repeat + 1))
-        eng[name] = (best, vehicle_steps(engine.simulate([spec], [0])))
-    alone, ups = min(sumo_alone_seconds(quiet, 0) for _ in range(args.repeat))
     from neolane.backends.sumo import run_sumo
 
-    ctl = {}
-    for name, spec in (("human-only", quiet), ("NEO 20%", neo.replace(idm=quiet.idm))):
-        ctl[name] = min(_timed(lambda: run_sumo(spec, [0], insertion="engine"))
-                        for _ in range(args.repeat))
+    cases = {"human-only": (base, quiet), "NEO 20%": (neo, neo.replace(idm=quiet.idm))}
+    engine.simulate([base], [0])  # compile / load the cache
+    eng = dict.fromkeys(cases, float("inf"))
+    ctl = dict.fromkeys(cases, float("inf"))
+    alone, ups = float("inf"), ""
+    # rounds of everything, so that the VM's slow phases (about a second at half speed) fall
+    # on all measurements alike; an engine run is ~50x shorter than SUMO's: 10 per round
+    for _ in range(args.repeat):
+        for name, (spec, sumo_spec) in cases.items():
+            eng[name] = min(eng[name], *(_timed(lambda: engine.simulate([spec], [0]))
+                                         for _ in range(10)))
+            ctl[name] = min(ctl[name], _timed(lambda: run_sumo(sumo_spec, [0],
+                                                               insertion="engine")))
+        alone, ups = min((alone, ups), sumo_alone_seconds(quiet, 0))
+    steps = {name: vehicle_steps(engine.simulate([spec], [0]))
+             for name, (spec, _) in cases.items()}
     print("scenario: discretionary, stopped incident, 1200 veh/h/lane, 1200 s, dt 0.25 s; "
-          f"one run, one thread, best of {args.repeat} (engine: of {10 * args.repeat + 1})")
+          f"one run, one thread, best of {args.repeat} rounds (engine: of {10 * args.repeat})")
     print(f"SUMO alone (IDM + LC2013, no TraCI): {alone:.2f} s per run  [{ups}]")
     print(f"{'case':<11} {'engine s/run':>12} {'veh-steps/s':>12} {'SUMO+ctrl s/run':>16} "
           f"{'x SUMO alone':>13} {'x SUMO+ctrl':>12}")
-    for name in eng:
-        t, vs = eng[name]
-        print(f"{name:<11} {t:>12.3f} {vs / t:>12.3e} {ctl[name]:>16.2f} {alone / t:>13.0f} "
-              f"{ctl[name] / t:>12.0f}")
+    for name, t in eng.items():
+        print(f"{name:<11} {t:>12.3f} {steps[name] / t:>12.3e} {ctl[name]:>16.2f} "
+              f"{alone / t:>13.0f} {ctl[name] / t:>12.0f}")
 
 
 def _timed(fn) -> float:
