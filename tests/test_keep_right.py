@@ -247,6 +247,48 @@ def test_routed_vehicle_anneals_lambda_s_not_the_bias():
     assert g == pytest.approx(0.5 * (A_C_NEW - A_C) + BIAS + 100.0 * g_mand, abs=1e-10)
 
 
+# --- (c') the keep-right dwell ----------------------------------------------------------
+
+@pytest.mark.parametrize("direction, g, wait", [
+    (-1, THRESHOLD + BIAS - 0.01, 5.0),   # above the threshold only thanks to the bias
+    (-1, THRESHOLD + BIAS + 0.01, 0.0),   # worth it without the bias: no wait
+    (+1, THRESHOLD + 0.01, 0.0),          # a change to the left never waits
+])
+def test_keep_right_change_waits_keep_right_time(direction, g, wait):
+    w = tuple(class_row(Weights(lc_model=KEEP_RIGHT, keep_right_time=5.0)))
+    assert models.dwell(direction, g, THRESHOLD, w) == wait
+    # symmetric MOBIL has no bias and no dwell
+    w_sym = tuple(class_row(Weights(keep_right_time=5.0)))
+    assert models.dwell(direction, g, THRESHOLD, w_sym) == 0.0
+
+
+def road_end_changes(keep_right_time, seeds=(0, 1)):
+    """(changes within 100 m of the road end, all changes): 3-lane 1 km road, no incident,
+    1400 veh/h/lane, 300 s, humans on keep-right."""
+    near_end = total = 0
+    for seed in seeds:
+        spec = scenarios.build("discretionary", "none", inflow=1400.0, **{
+            "human.lc_model": KEEP_RIGHT, "human.keep_right_time": keep_right_time,
+            "road.length": 1000.0, "sim.horizon": 300.0, "lc.threshold": 0.2,
+            "human.bias_right": 0.3})
+        lc = engine.simulate_recorded(spec, seed, record_every=40).lane_changes
+        near_end += int(np.sum(lc["pos"] > 900.0))
+        total += len(lc["pos"])
+    return near_end, total
+
+
+def test_keep_right_time_removes_the_burst_at_the_road_end():
+    # a leader that leaves at the road end vanishes: its follower, and the vehicles beside
+    # it, see an empty road in both lanes, where the bias alone sends them right. Many of
+    # the keep-right drivers' changes in dense free traffic are these (314 of 817 over the
+    # two seeds); a 5 s dwell (about 100 m at 20 m/s) removes them
+    near_end, total = road_end_changes(0.0)
+    assert near_end > 0.3 * total and near_end > 100
+    near_end_dwell, total_dwell = road_end_changes(5.0)
+    assert near_end_dwell < 0.2 * near_end
+    assert total_dwell < total - 0.8 * near_end
+
+
 # --- (d) behaviour on whole runs --------------------------------------------------------
 
 def free_road_runs(model, inflow, seeds=(0, 1, 2)):

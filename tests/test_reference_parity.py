@@ -195,10 +195,10 @@ def test_equal_positions_are_applied_lower_lane_first(monkeypatch):
         return orig_decide_step(self, t)
 
     def decide_spy(spec, lanes, veh, bc):
-        d = orig_decide(spec, lanes, veh, bc)
+        d, g = orig_decide(spec, lanes, veh, bc)
         if d != 0:
             per_step[-1].append(veh.x)
-        return d
+        return d, g
 
     monkeypatch.setattr(reference._Run, "decide", changes_spy)
     monkeypatch.setattr(reference, "wanted_direction", decide_spy)
@@ -244,6 +244,9 @@ KEEP_RIGHT_CASES = {
     "cavs-neo-ramp": dict(length=650.0, ramp_pos=550.0, inflow=1500.0, routed_share=0.3,
                           penetration=0.5, sigma_x=20.0, sigma_v=1.0,
                           cav=dataclasses.replace(NEO, lc_model=KEEP_RIGHT)),
+    # keep-right changes (to the right only thanks to the bias) wait 3 s (keep_right_time)
+    "humans-keep-right-time": dict(inflow=1500.0,
+                                   human=Weights(lc_model=KEEP_RIGHT, keep_right_time=3.0)),
     # both classes on keep-right with their own bias, v_crit and politeness; slow incident
     "both-classes-own-settings": dict(
         inflow=1200.0, kind="slow", inc_pos=50.0, inc_speed=12.0, penetration=0.5,
@@ -306,6 +309,7 @@ def test_keep_right_parity_detects_a_different_bias_or_passing_rule():
     spec = small_spec(**KEEP_RIGHT_CASES["humans"])
     eng = simulate_recorded(spec, 1)
     for human in (Weights(lc_model=KEEP_RIGHT, bias_right=0.25),
-                  Weights(lc_model=KEEP_RIGHT, v_crit=100.0)):
+                  Weights(lc_model=KEEP_RIGHT, v_crit=100.0),
+                  Weights(lc_model=KEEP_RIGHT, keep_right_time=3.0)):
         with pytest.raises(AssertionError):
             assert_same(eng, run_reference(spec.replace(human=human), 1))

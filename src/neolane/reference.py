@@ -448,10 +448,10 @@ def may_change(spec: RunSpec, veh: Vehicle, t: float) -> bool:
 
 
 def wanted_direction(spec: RunSpec, lanes: list[list[Vehicle]], veh: Vehicle,
-                     bc: Broadcast) -> int:
-    """Wanted direction of ``veh`` on the state at t: -1 (right), +1 (left) or 0 (stay).
-    A direction qualifies when safe with incentive > threshold; the larger incentive wins,
-    an exact tie goes to the right (lower) lane."""
+                     bc: Broadcast) -> tuple[int, float]:
+    """Wanted direction of ``veh`` on the state at t, -1 (right), +1 (left) or 0 (stay),
+    and its incentive [m/s2]. A direction qualifies when safe with incentive > threshold;
+    the larger incentive wins, an exact tie goes to the right (lower) lane."""
     cur_leader, cur_follower = own_leader_follower(lanes[veh.lane], veh)
     best_dir, best = 0, spec.lc.threshold
     for direction in (-1, +1):
@@ -463,7 +463,19 @@ def wanted_direction(spec: RunSpec, lanes: list[list[Vehicle]], veh: Vehicle,
                            new_follower, bc)
         if result is not None and result[0] > best:
             best_dir, best = direction, result[0]
-    return best_dir
+    return best_dir, best
+
+
+def dwell(spec: RunSpec, veh: Vehicle, direction: int, g: float) -> float:
+    """How long [s] a wanted change must have qualified before it is made: a keep-right
+    change (to the right, above the threshold only thanks to the bias) of a
+    mobil-keep-right driver waits keep_right_time; every change waits lc.persistence."""
+    w = weights_of(spec, veh)
+    need = spec.lc.persistence
+    if (w.lc_model == "mobil-keep-right" and direction < 0
+            and g - w.bias_right <= spec.lc.threshold):
+        need = max(need, w.keep_right_time)
+    return need
 
 
 # ---------------------------------------------------------------------------------------
@@ -551,12 +563,11 @@ class _Run:
         for lane in self.lanes:
             for veh in lane:
                 if may_change(spec, veh, t):
-                    d = wanted_direction(spec, self.lanes, veh, self.bc)
-                    if lc.persistence > 0.0:
-                        if d == 0 or d != veh.wish:
-                            veh.wish, veh.wish_since = d, t
-                        if t - veh.wish_since < lc.persistence - 1e-9:
-                            d = 0
+                    d, g = wanted_direction(spec, self.lanes, veh, self.bc)
+                    if d == 0 or d != veh.wish:
+                        veh.wish, veh.wish_since = d, t
+                    if d != 0 and t - veh.wish_since < dwell(spec, veh, d, g) - 1e-9:
+                        d = 0
                     if d != 0:
                         wanted.append((veh, d))
                     if (lc.merge_distance > 0.0 and veh.route == RAMP

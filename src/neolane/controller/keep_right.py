@@ -12,6 +12,11 @@ the ego's acceleration in the right lane of the pair: when the left lane's leade
 slower than the ego and faster than v_crit, the ego may not pass it, so its acceleration
 in the right lane is at most the one behind that leader, a^eur = min(a_right,
 a_behind_left_leader). Safety is MOBIL's criterion, unchanged.
+
+A *keep-right change* is a change to the right whose incentive exceeds the threshold only
+thanks to the bias; with keep_right_time > 0 it is made only once it has qualified at every
+decision for that long (:func:`dwell`), as SUMO's LC2013 moves right only after its
+keep-right wish has built up over KEEP_RIGHT_TIME = 5 s (docs/model.md).
 """
 
 from numba import njit
@@ -22,6 +27,7 @@ W_LAMBDA_S = column("lambda_s")
 W_LAMBDA_P = column("lambda_p")
 W_BIAS_RIGHT = column("bias_right")
 W_V_CRIT = column("v_crit")
+W_KEEP_RIGHT_TIME = column("keep_right_time")
 
 
 @njit(cache=True, inline="always")
@@ -39,3 +45,12 @@ def local_incentive(v, lane, target, a_c, d_old, v_lead, a_c_new, d_new, vl, ls,
     if v > vl > v_crit:
         a_old = min(a_c, a_c_new)
     return ls * (a_c_new - a_old) + lp * d_new - bias
+
+
+@njit(cache=True, inline="always")
+def dwell(direction, g, threshold, w):
+    """The time [s] the wanted change (direction, whole incentive g [m/s2]) must have
+    qualified before it is made: keep_right_time for a keep-right change, else 0."""
+    if direction < 0 and g - w[W_BIAS_RIGHT] <= threshold:
+        return w[W_KEEP_RIGHT_TIME]
+    return 0.0

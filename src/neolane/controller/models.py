@@ -35,3 +35,12 @@ def local_incentive(v, lane, target, a_c, d_old, v_lead, a_c_new, d_new, vl, ls,
                                           vl, ls, w)
     return mobil.local_incentive(v, lane, target, a_c, d_old, v_lead, a_c_new, d_new, vl, ls,
                                  w)
+
+
+@njit(cache=True, inline="always")
+def dwell(direction, g, threshold, w):
+    """The time [s] the class's model asks a wanted change (direction, incentive g
+    [m/s2]) to have qualified before it is made (keep_right.dwell; 0 for mobil)."""
+    if w[W_MODEL] == MOBIL_KEEP_RIGHT:
+        return keep_right.dwell(direction, g, threshold, w)
+    return 0.0

@@ -19,6 +19,7 @@ from neolane.controller.incentive import W_LAMBDA_P, incentive
 from neolane.controller import mobil, models
 from neolane.controller.merging import merge_advice, merging_road, yield_advice
 from neolane.controller.mobil import current_lane_terms
+from neolane.controller.keep_right import W_KEEP_RIGHT_TIME
 from neolane.controller.record import N_WEIGHTS
 from neolane.controller.registry import MOBIL
 
@@ -83,7 +84,7 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     are scratch arrays (size >= number of ids, want all zero). advice [m/s2] (by id):
     the decisions' acceleration caps (merging, yielding: controller.merging) are lowered in
     place; the longitudinal update applies and resets them. wish [ids, 2]: each vehicle's
-    wanted direction and since when [s] (lc.persistence), updated in place.
+    wanted direction and since when [s] (lc.persistence, keep_right_time), updated in place.
     """
     if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
         # the paper's model: compiled with no dispatch (controller.models)
@@ -141,7 +142,8 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
     zone that does not move towards the ramp gets its merging advice, and the target-lane
     follower its yielding advice (controller.merging). With lc.persistence > 0 a vehicle
-    changes only once the same direction has qualified at every decision for that long."""
+    changes only once the same direction has qualified at every decision for that long;
+    a keep-right change also waits for its model's dwell (keep_right.dwell)."""
     nl = p.road_n_lanes
     L = p.idm_length
     idm, road, head, threshold, fail_pos = _context(p, bc)
@@ -151,6 +153,8 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
     merge_distance, merge_decel = p.lc_merge_distance, p.lc_merge_decel
     b_safe_urgent, yield_decel = p.lc_b_safe_urgent, p.lc_yield_decel
     persistence = p.lc_persistence
+    track_wish = (persistence > 0.0 or weights[HUMAN, W_KEEP_RIGHT_TIME] > 0.0
+                  or weights[CAV, W_KEEP_RIGHT_TIME] > 0.0)
     n_cand = 0
     for ln in range(nl):
         pr = 1
@@ -195,11 +199,14 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                 if safe and g > best:
                     best = g
                     best_dir = d
-            if persistence > 0.0:
+            if track_wish:
                 if best_dir == 0 or wish[i, 0] != best_dir:
                     wish[i, 0] = best_dir
                     wish[i, 1] = t
-                if t - wish[i, 1] < persistence - 1e-9:
+                need = persistence
+                if best_dir != 0:
+                    need = max(need, models.dwell(best_dir, best, threshold, w))
+                if t - wish[i, 1] < need - 1e-9:
                     best_dir = 0
             if in_zone and best_dir != -1 and xi >= fail_pos - merge_distance:
                 lead2 = order[ln - 1, pr - 1]  # towards the ramp (TARGET_LANE = 0)

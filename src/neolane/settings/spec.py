@@ -142,6 +142,10 @@ class Weights(Section):
     bias_right: float = setting(
         0.2, "m/s2", "keep-right bias da_bias (model mobil-keep-right only)",
         range="[0, 10]", compiled=True)
+    keep_right_time: float = setting(
+        0.0, "s", "a change to the right that only the keep-right bias makes worthwhile is "
+        "made once it has qualified at every decision for this long (LC2013's "
+        "KEEP_RIGHT_TIME; model mobil-keep-right only)", range="[0, 60]", compiled=True)
     v_crit: float = setting(
         16.7, "m/s", "no passing on the right above this speed of the left lane's leader "
         "(model mobil-keep-right only)", range="[0, 100]", compiled=True)
