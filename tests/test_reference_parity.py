@@ -18,13 +18,15 @@ from helpers import small_spec
 from neolane.engine import simulate_recorded
 from neolane import layout as L
 from neolane.settings import IDMParams, LaneChangeParams, RunSpec, Weights
+from neolane.detectors import Detectors
 import neolane.reference as reference
 from neolane.reference import run_reference
 
 TOL = 1e-6
 NEO = Weights(lambda_s=1.0, lambda_p=1.0, lambda_d=100.0, lambda_m=100.0, realign=True)
 CLASS_COUNTERS = (L.VEH_STEPS, L.ENTERED, L.EXITED_END, L.EXITED_RAMP, L.LANE_CHANGES,
-                  L.ROUTED, L.FAILURES)
+                  L.ROUTED, L.FAILURES, L.TRIPS)
+CLASS_SUMS = (L.SPEED_SUM, L.TT_SUM, L.DELAY_SUM, L.TT_P50, L.TT_P90)
 RUN_COUNTERS = (L.RELEASED, L.WAITING, L.GUARD, L.REDUCED_INSERT, L.INCIDENT_EXIT)
 
 
@@ -46,17 +48,26 @@ def assert_same(eng, ref) -> None:
         for col in CLASS_COUNTERS:
             j = c * L.N_PER_CLASS + col
             assert me[j] == mr[j], f"metric column {j} (class {c}, counter {col})"
-        j = c * L.N_PER_CLASS + L.SPEED_SUM
-        assert me[j] == pytest.approx(mr[j], rel=1e-9, abs=TOL), f"speed sum, class {c}"
+        for col in CLASS_SUMS:
+            j = c * L.N_PER_CLASS + col
+            assert me[j] == pytest.approx(mr[j], rel=1e-9, abs=TOL, nan_ok=True), \
+                f"metric column {j} (class {c}, sum {col})"
     for col in RUN_COUNTERS:
         assert me[col] == mr[col], f"metric column {col}"
+    for col in (L.TT_P50_ALL, L.TT_P90_ALL):
+        assert me[col] == pytest.approx(mr[col], abs=1e-9, nan_ok=True), f"metric column {col}"
+    assert (eng.det is None) == (ref.det is None), "detectors recorded by one only"
+    if eng.det is not None:
+        assert np.array_equal(eng.det[..., L.DET_COUNT], ref.det[..., L.DET_COUNT]), \
+            "detector counts"
+        assert np.allclose(eng.det, ref.det, rtol=1e-9, atol=TOL), "detector sums"
     assert me[L.T_END] == pytest.approx(mr[L.T_END], abs=1e-9), "end time"
 
 
-def both(spec: RunSpec, seed: int, record_every: int = 4):
+def both(spec: RunSpec, seed: int, record_every: int = 4, detectors=None):
     """(engine recording, reference recording), asserted equal."""
-    eng = simulate_recorded(spec, seed, record_every)
-    ref = run_reference(spec, seed, record_every)
+    eng = simulate_recorded(spec, seed, record_every, detectors)
+    ref = run_reference(spec, seed, record_every, detectors)
     assert_same(eng, ref)
     return eng, ref
 
@@ -101,8 +112,9 @@ def test_slow_incident_ends_the_run():
     # 8 m/s from 50 m on a 500 m road: the incident leaves after ~56 s of 150 s
     spec = small_spec(length=500.0, inflow=1500.0, kind="slow", inc_pos=50.0, inc_speed=8.0,
                       horizon=150.0)
-    eng, _ = both(spec, 3)
+    eng, _ = both(spec, 3, detectors=Detectors((100.0, 250.0, 499.0), (0, 1, 2), 20.0))
     assert eng.metrics[L.INCIDENT_EXIT] == 1
+    assert eng.det[..., L.DET_COUNT].sum() > 0
     assert 50.0 < eng.metrics[L.T_END] < 70.0
     assert len(eng.lane_changes["time"]) > 0
 
@@ -110,7 +122,8 @@ def test_slow_incident_ends_the_run():
 def test_off_ramp_routed_vehicles():
     spec = small_spec(length=800.0, ramp_pos=600.0, routed_share=0.5, inflow=1800.0,
                       kind="stopped", inc_pos=700.0, horizon=150.0)
-    eng, _ = both(spec, 3)
+    eng, _ = both(spec, 3, detectors=Detectors((250.0, 590.0, 610.0), (0, 1, 2), 30.0))
+    assert counter(eng, L.TRIPS) == counter(eng, L.EXITED_END) + counter(eng, L.EXITED_RAMP)
     assert counter(eng, L.ROUTED) > 0
     assert counter(eng, L.EXITED_RAMP) > 0
     assert counter(eng, L.FAILURES) > 0

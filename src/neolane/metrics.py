@@ -2,7 +2,11 @@
 
 Definitions (docs/model.md, "Metrics"): average speed is the mean over vehicle-steps of the
 speed at the end of each step, incident vehicle excluded; failure rate is failures /
-(failures + ramp exits); flows are per hour of simulated time.
+(failures + ramp exits); flows are per hour of simulated time. Travel times are those of the
+trips completed (road end or off-ramp) by the end of the run, from the insertion to the exit
+step [s]; delay = travel time - free-flow time (road length / v0, or ramp position / v0 for
+an off-ramp exit); travel_time_p50 / _p90 are exact order-statistic quantiles of the run's
+travel times (linear interpolation at rank q (n - 1), resolution dt: layout.TRIP_QUANTILES).
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ CLASS_NAMES = ("all", "human", "cav")
 PER_CLASS = ("avg_speed", "entered", "exited", "exited_ramp", "outflow", "lane_changes",
              "routed", "failures", "unresolved", "failure_rate", "failure_rate_unresolved",
              "veh_km", "lc_per_veh_km", "lc_per_vehicle", "reversed_share",
-             "reversed_10s_share", "early_lc_per_vehicle", "time_below_2ms")
+             "reversed_10s_share", "early_lc_per_vehicle", "time_below_2ms", "trips",
+             "travel_time", "delay", "travel_time_p50", "travel_time_p90")
 """Metrics reported for each of CLASS_NAMES (docs/model.md, "Metrics")."""
 
 PER_RUN = ("realised_inflow", "waiting", "duration", "drain_time", "guard_activations",
@@ -31,7 +36,9 @@ insertions below v0."""
 UNITS = {"avg_speed": "m/s", "outflow": "veh/h", "realised_inflow": "veh/h/lane",
          "duration": "s", "drain_time": "s", "failure_rate": "-",
          "failure_rate_unresolved": "-", "veh_km": "km", "lc_per_veh_km": "1/km",
-         "reversed_share": "-", "reversed_10s_share": "-", "time_below_2ms": "s/veh"}
+         "reversed_share": "-", "reversed_10s_share": "-", "time_below_2ms": "s/veh",
+         "trips": "veh", "travel_time": "s", "delay": "s", "travel_time_p50": "s",
+         "travel_time_p90": "s"}
 
 
 def _ratio(num: float, den: float) -> float:
@@ -69,6 +76,14 @@ def run_metrics(raw: np.ndarray, n_lanes: int) -> dict:
         m[f"reversed_10s_share_{name}"] = _ratio(col(L.REVERSED_QUICK), changes)
         m[f"early_lc_per_vehicle_{name}"] = _ratio(col(L.EARLY_CHANGES), entered)
         m[f"time_below_2ms_{name}"] = _ratio(col(L.SLOW_TIME), entered)
+        trips = col(L.TRIPS)
+        m[f"trips_{name}"] = trips
+        m[f"travel_time_{name}"] = _ratio(col(L.TT_SUM), trips)
+        m[f"delay_{name}"] = _ratio(col(L.DELAY_SUM), trips)
+        q50, q90 = ((L.TT_P50_ALL, L.TT_P90_ALL) if name == "all" else
+                    (classes[0] * L.N_PER_CLASS + L.TT_P50, classes[0] * L.N_PER_CLASS + L.TT_P90))
+        m[f"travel_time_p50_{name}"] = raw[q50] if trips > 0 else math.nan
+        m[f"travel_time_p90_{name}"] = raw[q90] if trips > 0 else math.nan
     m["realised_inflow"] = _ratio(m["entered_all"], t_end) * 3600.0 / n_lanes
     m["waiting"] = raw[L.WAITING]
     m["duration"] = t_end

@@ -15,9 +15,10 @@ One step of length dt (docs/model.md, "order within a step"):
 2. lane-change decisions of every eligible vehicle on the state at t, then their
    application front to back, each re-checked for safety on the lanes as changed;
 3. IDM + noise, ballistic update front to back in each lane, overlap guard;
-4. exits at the road end and the off-ramp, off-ramp failures;
+4. exits at the road end and the off-ramp (completed trips and their travel times),
+   off-ramp failures;
 5. insertion at x = 0 of the head of each lane's waiting queue;
-6. metrics (the speed sum is taken in 3) and recording.
+6. metrics (the speed sum and the virtual loop detectors are taken in 3) and recording.
 
 The public entry point is :func:`run_reference`.
 """
@@ -32,11 +33,13 @@ import numpy as np
 from neolane.arrivals import schedule
 from neolane.engine import Recording
 from neolane.layout import (
-    CAV, DISTANCE, EARLY_CHANGES, EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILED,
-    FAILURES, FCD_COLUMNS, GUARD, HUMAN, INCIDENT, INCIDENT_EXIT, LANE_CHANGES, LC_COLUMNS,
-    MAIN, N_METRICS, N_PER_CLASS, RAMP, REASON_DOWNSTREAM, REASON_MANDATORY, REASON_SPEED,
-    REDUCED_INSERT, RELEASED, REVERSAL_WINDOW, REVERSED, REVERSED_QUICK, ROUTED, SLOW_SPEED,
-    SLOW_TIME, SPEED_SUM, T_DRAIN, T_END, VEH_STEPS, WAITING,
+    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_SPEED_SUM, DISTANCE, EARLY_CHANGES,
+    EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, FCD_COLUMNS, GUARD,
+    HUMAN, INCIDENT, INCIDENT_EXIT, LANE_CHANGES, LC_COLUMNS, MAIN, N_METRICS, N_PER_CLASS,
+    RAMP, REASON_DOWNSTREAM, REASON_MANDATORY, REASON_SPEED, REDUCED_INSERT, RELEASED,
+    REVERSAL_WINDOW, REVERSED, REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM,
+    T_DRAIN, T_END, TRIP_QUANTILES, TRIPS, TT_P50, TT_P50_ALL, TT_P90, TT_P90_ALL, TT_SUM,
+    VEH_STEPS, WAITING,
 )
 from neolane.settings import IDMParams, RunSpec, Weights
 from neolane.rng import STREAM_ACCEL, STREAM_DETECTION, normal_py
@@ -60,8 +63,9 @@ class Vehicle:
     applied in the last step, noise included [m/s2]; next_change: earliest time of its next
     lane change [s]; last_from, last_change: the lane left with its last change and when
     [s]; wish, wish_since: the direction wanted at the last decisions and since when [s]
-    (lc.persistence); cls: HUMAN / CAV / INCIDENT; route: MAIN / RAMP / FAILED. Compared by
-    identity (eq=False), so list look-ups find this very vehicle."""
+    (lc.persistence); entered: its insertion time [s]; cls: HUMAN / CAV / INCIDENT; route:
+    MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups find this very
+    vehicle."""
 
     vid: int
     cls: int
@@ -75,6 +79,7 @@ class Vehicle:
     last_change: float = 0.0
     wish: int = 0
     wish_since: float = 0.0
+    entered: float = 0.0
 
 
 # ---------------------------------------------------------------------------------------
@@ -497,7 +502,7 @@ def insertion_speed(lane: list[Vehicle], p: IDMParams) -> float | None:
 class _Run:
     """The state of one reference run and its step phases."""
 
-    def __init__(self, spec: RunSpec, seed: int, record_every: int):
+    def __init__(self, spec: RunSpec, seed: int, record_every: int, detectors=None):
         self.spec = spec
         self.seed = seed
         self.record_every = record_every
@@ -525,6 +530,12 @@ class _Run:
         self.draining = False
         self.drain_metrics = np.zeros(N_METRICS)
         self.acc = self.metrics  # where counts go: metrics, or drain_metrics while draining
+        self.trips: list[tuple[int, float]] = []  # (class, travel time [s]) by the end
+        self.detectors = detectors
+        self.det = None
+        if detectors is not None:
+            n_int = max(1, math.ceil(spec.sim.horizon / detectors.interval - 1e-9))
+            self.det = np.zeros((n_int, len(detectors.positions), nl, 3))
 
     def count(self, cls: int, column: int, amount: float = 1.0) -> None:
         """Add to a per-class metric column (of the drain's scratch while draining)."""
@@ -607,7 +618,7 @@ class _Run:
     def move(self, step: int) -> None:
         """Synchronous IDM + noise, ballistic update, overlap guard (front to back)."""
         spec, p, dt = self.spec, self.spec.idm, self.dt
-        for lane in self.lanes:
+        for lane_index, lane in enumerate(self.lanes):
             leader_old: tuple[float, float] | None = None  # (x, v) at t
             leader_new: tuple[float, float] | None = None  # (x, v) at t + dt
             for veh in lane:
@@ -635,14 +646,30 @@ class _Run:
                     self.count(veh.cls, VEH_STEPS)
                     if v_new < SLOW_SPEED:
                         self.count(veh.cls, SLOW_TIME, dt)
+                if self.det is not None and not self.draining:
+                    self.detect_passages(lane_index, x, x_new, step * dt)
                 leader_old = (x, v)
                 leader_new = (x_new, v_new)
                 veh.x, veh.v, veh.accel = x_new, v_new, acc
 
+    def detect_passages(self, lane_index: int, x: float, x_new: float, t: float) -> None:
+        """Count a move from x to x_new [m] in the step from t [s] at every detector it
+        passes (x < position <= x_new): in the interval of the crossing time (linear in
+        the step), with the step's mean speed (x_new - x) / dt."""
+        dt, det = self.dt, self.det
+        for d, pos in enumerate(self.detectors.positions):
+            if x < pos <= x_new:
+                speed = (x_new - x) / dt
+                t_cross = t + dt * (pos - x) / (x_new - x)
+                k = min(int(t_cross / self.detectors.interval), det.shape[0] - 1)
+                det[k, d, lane_index, DET_COUNT] += 1.0
+                det[k, d, lane_index, DET_SPEED_SUM] += speed
+                det[k, d, lane_index, DET_INV_SPEED_SUM] += 1.0 / speed
+
     # 4 ---------------------------------------------------------------------------------
-    def exits(self) -> None:
+    def exits(self, t_new: float) -> None:
         """Road end, off-ramp exits (routed, lane 0, x >= ramp_pos) and failures (routed,
-        not in lane 0, x >= ramp_pos - fail_offset)."""
+        not in lane 0, x >= ramp_pos - fail_offset); an exit completes a trip."""
         road = self.spec.road
         for lane_index, lane in enumerate(self.lanes):
             kept = []
@@ -653,17 +680,30 @@ class _Run:
                     else:
                         self.count(veh.cls, EXITED_END)
                         self.count(veh.cls, DISTANCE, veh.x)  # entered at 0: all its distance
+                        self.trip(veh, t_new, road.length)
                     continue
                 if veh.route == RAMP:
                     if lane_index == TARGET_LANE and veh.x >= road.ramp_pos:
                         self.count(veh.cls, EXITED_RAMP)
                         self.count(veh.cls, DISTANCE, veh.x)
+                        self.trip(veh, t_new, road.ramp_pos)
                         continue
                     if lane_index != TARGET_LANE and veh.x >= road.ramp_pos - road.fail_offset:
                         veh.route = FAILED
                         self.count(veh.cls, FAILURES)
                 kept.append(veh)
             self.lanes[lane_index] = kept
+
+    def trip(self, veh: Vehicle, t_exit: float, distance: float) -> None:
+        """A trip of ``distance`` [m] completed at t_exit [s]: its travel time, and its
+        delay against the free-flow time distance / v0 (only trips done by the end)."""
+        if self.draining:
+            return
+        travel = t_exit - veh.entered
+        self.count(veh.cls, TRIPS)
+        self.count(veh.cls, TT_SUM, travel)
+        self.count(veh.cls, DELAY_SUM, travel - distance / self.spec.idm.v0)
+        self.trips.append((veh.cls, travel))
 
     # 5 ---------------------------------------------------------------------------------
     def insert(self, t_new: float) -> None:
@@ -687,6 +727,7 @@ class _Run:
             veh = queue.pop(0)
             veh.x, veh.v, veh.accel = 0.0, speed, 0.0
             veh.next_change = t_new + self.spec.lc.insert_hold
+            veh.entered = t_new
             self.lanes[lane_index].append(veh)
             self.count(veh.cls, ENTERED)
             if veh.route == RAMP:
@@ -716,7 +757,7 @@ class _Run:
                 self.update_broadcast(step)
                 self.apply(self.decide(t), t)
                 self.move(step)
-                self.exits()
+                self.exits(t_new)
             self.insert(t_new)
             if (step + 1) % self.record_every == 0:
                 self.record(t_new)
@@ -743,8 +784,15 @@ class _Run:
         m[RELEASED] = self.released
         m[WAITING] = sum(len(q) for q in self.queues)
         m[INCIDENT_EXIT] = 1.0 if self.incident_exited else 0.0
+        for cls, columns in ((HUMAN, (HUMAN * N_PER_CLASS + TT_P50, HUMAN * N_PER_CLASS + TT_P90)),
+                             (CAV, (CAV * N_PER_CLASS + TT_P50, CAV * N_PER_CLASS + TT_P90)),
+                             (None, (TT_P50_ALL, TT_P90_ALL))):
+            times = [tt for c, tt in self.trips if cls is None or c == cls]
+            for q, column in zip(TRIP_QUANTILES, columns):
+                m[column] = np.percentile(times, 100.0 * q) if times else 0.0
         return Recording(_table(self.fcd, FCD_COLUMNS, ("time", "pos", "speed", "accel")),
-                         _table(self.log, LC_COLUMNS, ("time", "pos")), m, self.arrivals)
+                         _table(self.log, LC_COLUMNS, ("time", "pos")), m, self.arrivals,
+                         self.detectors, self.det)
 
 
 def _table(rows: list[tuple], names: tuple, float_cols: tuple) -> dict:
@@ -754,12 +802,14 @@ def _table(rows: list[tuple], names: tuple, float_cols: tuple) -> dict:
             for name, col in zip(names, cols)}
 
 
-def run_reference(spec: RunSpec, seed: int, record_every: int = 4) -> Recording:
+def run_reference(spec: RunSpec, seed: int, record_every: int = 4,
+                  detectors=None) -> Recording:
     """Simulate one run with the reference stepper; same output as
-    ``neolane.engine.simulate_recorded(spec, seed, record_every)``."""
+    ``neolane.engine.simulate_recorded(spec, seed, record_every, detectors)``
+    (detectors: a neolane.detectors.Detectors or None)."""
     if record_every < 1:
         raise ValueError("record_every: must be an integer >= 1")
-    return _Run(spec, seed, record_every).run()
+    return _Run(spec, seed, record_every, detectors).run()
 
 
 __all__ = ["run_reference", "Vehicle", "Broadcast", "idm"]

@@ -2,12 +2,14 @@
 
 ``simulate(specs, seeds)`` runs a whole batch in one compiled, parallel call and returns
 the raw metric matrix; ``simulate_recorded(spec, seed)`` runs one run and also returns its
-trajectories (FCD rows) and lane-change log.
+trajectories (FCD rows), lane-change log and, when asked, its virtual loop detectors'
+accumulators (neolane.detectors).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,6 +17,9 @@ from neolane.arrivals import Arrivals, schedule
 from neolane.controller.record import RUN_DTYPE, WEIGHT_COLUMNS, pack_run, pack_weights
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, N_CLASSES, N_METRICS
 from neolane.settings import RunSpec
+
+if TYPE_CHECKING:
+    from neolane.detectors import Detectors
 
 
 def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> np.ndarray:
@@ -71,12 +76,16 @@ def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
 class Recording:
     """A recorded run. fcd: dict of columns FCD_COLUMNS (time [s], id, lane, pos [m],
     speed [m/s], accel [m/s2], class, route); lane_changes: dict of LC_COLUMNS (time [s],
-    id, from, to, pos [m], reason code); metrics: raw accumulators [N_METRICS]."""
+    id, from, to, pos [m], reason code); metrics: raw accumulators [N_METRICS];
+    detectors: the detector setup recorded (None: none); det: its accumulators
+    [interval, detector, lane, layout.DET_*] (``neolane.detectors.table`` reads them)."""
 
     fcd: dict
     lane_changes: dict
     metrics: np.ndarray
     arrivals: Arrivals
+    detectors: "Detectors | None" = None
+    det: np.ndarray | None = None
 
 
 def max_on_road(spec: RunSpec) -> int:
@@ -105,8 +114,10 @@ def recording_bytes(spec: RunSpec, record_every: int) -> int:
     return 8 * (fcd_rows * len(FCD_COLUMNS) + lc_rows * len(LC_COLUMNS))
 
 
-def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4) -> Recording:
-    """Simulate one run and record every ``record_every`` steps (and at t = 0)."""
+def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
+                      detectors: "Detectors | None" = None) -> Recording:
+    """Simulate one run and record every ``record_every`` steps (and at t = 0); with
+    ``detectors`` (neolane.detectors.Detectors) also their accumulators."""
     from neolane.engine.kernel import simulate_run
 
     if record_every < 1:
@@ -118,11 +129,23 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4) -> Record
     rec_n = np.zeros(1, np.int64)
     lcl_n = np.zeros(1, np.int64)
     out = np.zeros(N_METRICS)
+    det_x, det = detector_arrays(spec, detectors)
     simulate_run(pack_run(spec)[()], pack_weights(spec), arr.times, arr.lanes, arr.classes,
-                 arr.routes, np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n)
+                 arr.routes, np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n,
+                 det_x, detectors.interval if detectors else 1.0, det)
     fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
     lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))
-    return Recording(fcd, lc, out, arr)
+    return Recording(fcd, lc, out, arr, detectors, det if detectors else None)
+
+
+def detector_arrays(spec: RunSpec, detectors: "Detectors | None") -> tuple:
+    """The kernel's detector arguments: positions [m] followed by +inf, and the zeroed
+    accumulators [intervals of the horizon, detectors, lanes, 3] (none: no intervals)."""
+    if detectors is None:
+        return np.full(1, np.inf), np.zeros((0, 1, 1, 3))
+    n_int = max(1, int(np.ceil(spec.sim.horizon / detectors.interval - 1e-9)))
+    det_x = np.append(np.asarray(detectors.positions, np.float64), np.inf)
+    return det_x, np.zeros((n_int, len(detectors.positions), spec.road.n_lanes, 3))
 
 
 def _columns(table: np.ndarray, names: tuple, float_cols: tuple) -> dict:

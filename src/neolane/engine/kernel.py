@@ -44,10 +44,11 @@ from neolane.controller.idm import idm_accel
 from neolane.controller.insertion import insert_speed
 from neolane.controller.phase import TARGET_LANE, lane_change_phase
 from neolane.layout import (
-    CAV, DISTANCE, EARLY_CHANGES, EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES,
-    GUARD, HUMAN, INCIDENT_EXIT, LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED,
-    REVERSAL_WINDOW, REVERSED, REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM, T_DRAIN,
-    T_END, VEH_STEPS, WAITING,
+    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_SPEED_SUM, DISTANCE, EARLY_CHANGES,
+    EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES, GUARD, HUMAN, INCIDENT_EXIT,
+    LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED, REVERSAL_WINDOW, REVERSED,
+    REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM, T_DRAIN, T_END, TRIP_QUANTILES,
+    TRIPS, TT_P50, TT_P50_ALL, TT_P90, TT_P90_ALL, TT_SUM, VEH_STEPS, WAITING,
 )
 from neolane.rng import STREAM_ACCEL, normal_at, stream_key
 from neolane.settings.spec import INCIDENT_KINDS
@@ -59,7 +60,7 @@ INCIDENT_STOPPED = INCIDENT_KINDS.index("stopped")
 
 @njit(cache=True)
 def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec,
-                 rec_n, lcl, lcl_n):
+                 rec_n, lcl, lcl_n, det_x, det_interval, det):
     """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
 
     p: the run record (controller.record); weights: the per-class matrix
@@ -69,6 +70,15 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     (layout.LC_COLUMNS) into lcl[lcl_n[0]:]. With a drain (p.drain_steps > 0) the run goes
     on after its end until no routed vehicle is left; the accumulators are those at the
     end, except the routed vehicles' ramp exits and failures.
+
+    Trips (TRIPS, TT_SUM, DELAY_SUM, TT_P50, TT_P90) are those completed by the end: travel
+    time = exit step's end - insertion step's end [s], delay = travel time - free-flow time
+    (road length / v0 at the road end, ramp_pos / v0 at the off-ramp). Virtual loop
+    detectors at det_x (sorted positions [m] followed by +inf; every lane) accumulate into
+    det[k, d, lane, :] (layout.DET_*) each vehicle (the incident vehicle included) whose
+    front bumper passes det_x[d] (x < det_x[d] <= x') in a step before the end, k the
+    det_interval [s] it passes in (the crossing time interpolated linearly in the step), its
+    speed the step's mean (x' - x) / dt; det.shape[0] == 0: no detectors.
 
     Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
     sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
@@ -120,6 +130,14 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     noise_key = np.empty(cap, np.uint64)  # per-vehicle noise stream (rng.py)
     for i in range(cap):
         noise_key[i] = stream_key(seed, STREAM_ACCEL, i)
+    t_in = np.zeros(cap)  # insertion time [s]
+    trip_tt = np.empty(cap)  # travel times of the completed trips [s] and their classes
+    trip_cls = np.empty(cap, np.int64)
+    n_trips = 0
+    free_end = p.road_length / v0  # free-flow travel times [s]
+    free_ramp = p.road_ramp_pos / v0
+    detecting = det.shape[0] > 0
+    det_next = np.zeros(cap, np.int64)  # the index in det_x of each vehicle's next detector
 
     for i in range(n_arr):
         cls[i + 1] = arr_cls[i]
@@ -132,6 +150,8 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
         order[p.incident_lane, 1] = 0
         order[p.incident_lane, 2] = back
         cnt[p.incident_lane] = 1
+        while det_x[det_next[0]] <= x[0]:
+            det_next[0] += 1
     released = 0
     t_end = p.n_steps * dt
     incident_exited = False
@@ -216,6 +236,16 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                         out[col + VEH_STEPS] += 1.0
                         if vn < SLOW_SPEED:
                             out[col + SLOW_TIME] += dt
+                    if detecting and not draining and xn >= det_x[det_next[i]]:
+                        vs = (xn - xi) / dt
+                        while xn >= det_x[det_next[i]]:
+                            d = det_next[i]
+                            k = min(int((t + dt * (det_x[d] - xi) / (xn - xi)) / det_interval),
+                                    det.shape[0] - 1)
+                            det[k, d, ln, DET_COUNT] += 1.0
+                            det[k, d, ln, DET_SPEED_SUM] += vs
+                            det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
+                            det_next[i] = d + 1
                     x_lead_old = xi
                     v_lead_old = vi
                     x_lead_new = xn
@@ -230,11 +260,17 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                         else:
                             out[cls[i] * N_PER_CLASS + EXITED_END] += 1.0
                             out[cls[i] * N_PER_CLASS + DISTANCE] += xn
+                            if not draining:
+                                n_trips = add_trip(out, cls[i], t_new - t_in[i], free_end,
+                                                   trip_tt, trip_cls, n_trips)
                         continue
                     if route[i] == RAMP:
                         if ln == TARGET_LANE and xn >= ramp_pos:
                             out[cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
                             out[cls[i] * N_PER_CLASS + DISTANCE] += xn
+                            if not draining:
+                                n_trips = add_trip(out, cls[i], t_new - t_in[i], free_ramp,
+                                                   trip_tt, trip_cls, n_trips)
                             continue
                         if ln != TARGET_LANE and xn >= fail_pos:
                             route[i] = FAILED
@@ -266,6 +302,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
             order[ln, cnt[ln]] = i
             order[ln, cnt[ln] + 1] = back
             next_lc[i] = t_new + p.lc_insert_hold
+            t_in[i] = t_new
             out[cls[i] * N_PER_CLASS + ENTERED] += 1.0
             if route[i] == RAMP:
                 out[cls[i] * N_PER_CLASS + ROUTED] += 1.0
@@ -317,6 +354,37 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     out[RELEASED] = released
     out[WAITING] = waiting
     out[INCIDENT_EXIT] = 1.0 if incident_exited else 0.0
+    trip_quantiles(trip_tt[:n_trips], trip_cls[:n_trips], out)
+
+
+@njit(cache=True)
+def add_trip(out, c, tt, free, trip_tt, trip_cls, n):
+    """Count a completed trip of class c (travel time tt, free-flow time free [s]) and keep
+    its travel time at trip_tt[n]; returns n + 1."""
+    out[c * N_PER_CLASS + TRIPS] += 1.0
+    out[c * N_PER_CLASS + TT_SUM] += tt
+    out[c * N_PER_CLASS + DELAY_SUM] += tt - free
+    trip_tt[n] = tt
+    trip_cls[n] = c
+    return n + 1
+
+
+@njit(cache=True)
+def trip_quantiles(tt, cls, out):
+    """TT_P50 and TT_P90 per class and of all trips (layout.TRIP_QUANTILES: order
+    statistics interpolated at rank q (n - 1)); 0 where a group has no trip."""
+    for c in (HUMAN, CAV, -1):
+        s = np.sort(tt if c < 0 else tt[cls == c])
+        cols = (TT_P50_ALL, TT_P90_ALL) if c < 0 else (c * N_PER_CLASS + TT_P50,
+                                                      c * N_PER_CLASS + TT_P90)
+        for j in range(2):
+            if s.shape[0] == 0:
+                out[cols[j]] = 0.0
+                continue
+            h = TRIP_QUANTILES[j] * (s.shape[0] - 1)
+            lo = int(math.floor(h))
+            hi = min(lo + 1, s.shape[0] - 1)
+            out[cols[j]] = s[lo] + (h - lo) * (s[hi] - s[lo])
 
 
 @njit(cache=True)
@@ -340,6 +408,9 @@ def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr, seeds, out):
         rec = np.zeros((0, 8))
         lcl = np.zeros((0, 6))
         counter = np.zeros(1, np.int64)
+        no_detectors = np.full(1, INF)
+        det = np.zeros((0, 1, 1, 3))
         n = n_arr[r]
         simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
-                     arr_route[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter)
+                     arr_route[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter,
+                     no_detectors, 1.0, det)
