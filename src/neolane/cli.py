@@ -26,7 +26,9 @@ from neolane.settings.schema import is_multiple
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-OUTPUT_SUFFIXES = {"trajectories": (".csv", ".parquet"), "plot": (".png", ".svg", ".pdf")}
+OUTPUT_SUFFIXES = {"trajectories": (".csv", ".parquet"), "plot": (".png", ".svg", ".pdf"),
+                   "detectors": (".csv", ".parquet"), "heatmap": (".png", ".svg", ".pdf"),
+                   "fd": (".png", ".svg", ".pdf")}
 MAX_RECORDING_BYTES = 2 * 2 ** 30
 """Most memory the trajectories of one recorded run may pre-allocate (the engine's row
 buffer: every vehicle that fits on the road at every recorded step)."""
@@ -264,7 +266,7 @@ def _check_recording(spec, opts) -> int:
     every = round(opts.record_every / spec.sim.dt)
     size = recording_bytes(spec, every)
     if size > MAX_RECORDING_BYTES:
-        key = "trajectories" if opts.trajectories else "plot"
+        key = next(k for k in OUTPUT_SUFFIXES if getattr(opts, k))
         records = (spec.sim.n_steps + spec.sim.drain_steps) // every + 2
         raise ParamError(
             f"{key}: recording this run needs {size / 2 ** 30:.1f} GiB of memory (up to "
@@ -355,6 +357,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     every = _check_recording(spec, opts) if outputs else None
     for key, path in outputs:
         check_output_file(key, path)
+    from neolane import traffic_outputs
+
+    detectors = traffic_outputs.detector_setup(spec, opts)
 
     seeds = range(opts.seed, opts.seed + opts.seeds)
     values, names = simulate_summaries(spec, seeds, opts, progress=len(seeds) > 16)
@@ -363,7 +368,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if outputs:
         from neolane import engine
 
-        rec = engine.simulate_recorded(spec, seeds[0], every)
+        rec = engine.simulate_recorded(spec, seeds[0], every, detectors)
+        title = (f"{opts.scenario} ({spec.incident.kind} incident), "
+                 f"{spec.demand.inflow:g} veh/h/lane, penetration {spec.demand.penetration:g}"
+                 f" ({opts.model}), seed {seeds[0]}")
+        written += traffic_outputs.write(rec, spec, opts, title)
         if opts.trajectories:
             from neolane.io import write_recording
 
@@ -372,12 +381,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             from neolane.plots import time_space
 
             path = Path(opts.plot)
-            title = (f"{opts.scenario} ({spec.incident.kind} incident), "
-                     f"{spec.demand.inflow:g} veh/h/lane, penetration {spec.demand.penetration:g}"
-                     f" ({opts.model}), seed {seeds[0]}")
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
-                time_space(rec, path, spec.road.n_lanes, title, spec.idm.v0)
+                time_space(rec, path, spec.road.n_lanes, title, spec.idm.v0,
+                           spec.road.ramp_pos)
             except OSError as e:
                 raise OutputError(f"plot: cannot write {path}: {e.strerror or e}") from None
             written.append(path)

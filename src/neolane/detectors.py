@@ -123,3 +123,13 @@ def table(rec) -> dict:
         "speed_space_mean": v_space,
     }
     return {k: np.ascontiguousarray(v).reshape(-1) for k, v in cols.items()}
+
+
+def idm_equilibrium(p, n: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """The IDM's equilibrium fundamental diagram of one lane, (density [veh/km], flow
+    [veh/h]), noise-free: at speed v in [0, v0) the gap is s_e = (s0 + v T) /
+    sqrt(1 - (v / v0)^delta), the density 1 / (s_e + length) (p: settings.IDMParams)."""
+    v = np.linspace(0.0, p.v0, n, endpoint=False)
+    gap = (p.s0 + v * p.T) / np.sqrt(1.0 - (v / p.v0) ** p.delta)
+    density = 1000.0 / (gap + p.length)
+    return np.append(density, 0.0), np.append(density * v * 3.6, 0.0)  # v -> v0: k, q -> 0

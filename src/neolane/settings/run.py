@@ -47,6 +47,24 @@ class RunOptions(Section):
                                   range="(0, 1e6]")
     plot: str | None = setting(None, "", "draw the first seed's time-space diagram to FILE "
                                "(.png, .svg or .pdf)", type=str)
+    detectors: str | None = setting(
+        None, "", "write the first seed's virtual loop detector time series to FILE (.csv or "
+        ".parquet; flow, density, time- and space-mean speed per interval, detector and lane; "
+        "docs/model.md)", type=str)
+    detector_spacing: float = setting(250.0, "m", "a detector every this many metres",
+                                      range="(0, 1e6]")
+    detector_positions: str | None = setting(
+        None, "m", "detector positions, comma-separated, e.g. 500,1450 (none: every "
+        "detector_spacing)", type=str)
+    detector_lanes: str = setting("all", "", "lanes with detectors: all, or comma-separated "
+                                  "lane indices (lane 0 the rightmost)", type=str)
+    detector_interval: float = setting(60.0, "s", "detector aggregation interval",
+                                       range="(0, 1e6]")
+    heatmap: str | None = setting(None, "", "draw the first seed's speed heatmap (space x "
+                                  "time, one panel per lane) to FILE (.png, .svg or .pdf)",
+                                  type=str)
+    fd: str | None = setting(None, "", "draw the first seed's fundamental diagram (flow vs "
+                             "density of the detectors) to FILE (.png, .svg or .pdf)", type=str)
     json: bool = setting(False, "", "print the results as JSON instead of a table")
     backend: str = setting(
         "engine", "", "simulator: engine (the compiled engine) or sumo (Eclipse SUMO through "
