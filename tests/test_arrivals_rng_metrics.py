@@ -85,15 +85,6 @@ def test_noise_is_standard_normal():
     assert abs(np.sum(z > 0) - n / 2) < 4 * math.sqrt(n / 4)  # symmetric
 
 
-def test_mean_ci_hand_computed():
-    mean, low, high, n = metrics.mean_ci([1.0, 2.0, 3.0])
-    half = 4.303 * 1.0 / math.sqrt(3)
-    assert (mean, n) == (2.0, 3)
-    assert low == pytest.approx(2 - half) and high == pytest.approx(2 + half)
-    assert metrics.mean_ci([math.nan, 5.0])[:2] == (5.0, pytest.approx(math.nan, nan_ok=True))
-    assert metrics.t_quantile_975(100) == pytest.approx(1.984, abs=1e-3)
-
-
 def test_run_metrics_formulas():
     raw = np.zeros(L.N_METRICS)
     h, c = L.HUMAN * L.N_PER_CLASS, L.CAV * L.N_PER_CLASS

@@ -178,29 +178,38 @@ def settings_from_args(args: argparse.Namespace) -> dict:
     return flat
 
 
-def _fmt(stat: dict) -> str:
-    mean, low, high = stat["mean"], stat["low"], stat["high"]
+def _fmt(stat: dict, runs: int) -> str:
+    """``mean [low, high]``, with ``(n=k)`` where fewer than ``runs`` runs have a value."""
+    mean, low, high, n = stat["mean"], stat["low"], stat["high"], stat["n"]
     if math.isnan(mean):
         return "-"
-    if math.isnan(low):
-        return f"{mean:.4g}"
-    return f"{mean:.4g} [{low:.4g}, {high:.4g}]"
+    text = f"{mean:.4g}" if math.isnan(low) else f"{mean:.4g} [{low:.4g}, {high:.4g}]"
+    return text if n >= runs else f"{text} (n={n})"
 
 
 def format_table(summary: dict) -> str:
-    """A plain-text table: metrics by row, all / human / CAV by column."""
-    from neolane.metrics import CLASS_NAMES, PER_CLASS, PER_RUN, UNITS
+    """A plain-text table: metrics by row, all / human / CAV by column, then the interval
+    of each metric kind and the number of runs."""
+    from neolane.metrics import (
+        CLASS_NAMES, INTERVAL_KIND, INTERVAL_TEXT, PER_CLASS, PER_RUN, UNITS,
+    )
 
+    runs = max(s["n"] for s in summary.values())
     rows = [("metric", *CLASS_NAMES)]
     for m in PER_CLASS:
         unit = f" [{UNITS[m]}]" if m in UNITS else ""
-        rows.append((m + unit, *(_fmt(summary[f"{m}_{c}"]) for c in CLASS_NAMES)))
+        rows.append((m + unit, *(_fmt(summary[f"{m}_{c}"], runs) for c in CLASS_NAMES)))
     for m in PER_RUN:
         unit = f" [{UNITS[m]}]" if m in UNITS else ""
-        rows.append((m + unit, _fmt(summary[m]), "", ""))
+        rows.append((m + unit, _fmt(summary[m], runs), "", ""))
     widths = [max(len(r[j]) for r in rows) for j in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append(f"{runs} runs; 95% intervals; (n=k): only k runs have a value")
+    for kind, text in INTERVAL_TEXT.items():
+        names = [m for m, k in INTERVAL_KIND.items() if k == kind] if kind != "bootstrap" \
+            else ["every other metric"]
+        lines.append(f"  {text}: {', '.join(names)}")
     return "\n".join(lines)
 
 
@@ -318,14 +327,11 @@ def simulate_summaries(spec, seeds: range, opts, progress: bool):
 
 
 def summarise_matrix(values, names: list[str]) -> dict:
-    """``{metric: {"mean", "low", "high", "n"}}`` of the columns of a per-run matrix."""
-    from neolane.metrics import mean_ci
+    """``{metric: {"mean", "low", "high", "n"}}`` of the columns of a per-run matrix, each
+    with its interval (neolane.metrics.INTERVAL_KIND)."""
+    from neolane.metrics import summarise_columns
 
-    out = {}
-    for j, key in enumerate(names):
-        mean, low, high, n = mean_ci(values[:, j])
-        out[key] = {"mean": mean, "low": low, "high": high, "n": n}
-    return out
+    return summarise_columns({key: values[:, j] for j, key in enumerate(names)})
 
 
 def _write_json(out, head: dict, seeds: range, values, names: list[str]) -> None:
@@ -393,7 +399,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         print(f"{opts.scenario}: {spec.incident.kind} incident, "
               f"{spec.demand.inflow:g} veh/h/lane, penetration {spec.demand.penetration:g} "
-              f"({opts.model}), {len(seeds)} seeds, {opts.backend}; mean [95% CI]")
+              f"({opts.model}), {len(seeds)} seeds, {opts.backend}; mean (proportions: pooled) [95% interval]")
         print(format_table(summary))
         for path in written:
             print(f"wrote {path} (configuration: {path}.config.toml)")

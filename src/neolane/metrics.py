@@ -83,39 +83,71 @@ def metric_names() -> list[str]:
     return [f"{m}_{c}" for m in PER_CLASS for c in CLASS_NAMES] + list(PER_RUN)
 
 
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-         2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+INTERVAL_KIND = {
+    **{m: "t" for m in ("avg_speed",)},
+    **{m: "proportion" for m in ("failure_rate", "failure_rate_unresolved", "reversed_share",
+                                  "reversed_10s_share")},
+    **{m: "bootstrap" for m in ("entered", "exited", "exited_ramp", "outflow", "lane_changes",
+                                 "routed", "failures", "unresolved", "veh_km", "lc_per_veh_km",
+                                 "lc_per_vehicle", "early_lc_per_vehicle", "time_below_2ms",
+                                 *PER_RUN)},
+}
+"""The interval of each metric over seeds (neolane.stats; docs/model.md, "Statistics"):
+``t``, the t-interval, for speeds (means over many vehicle-steps, far from any bound);
+``proportion``, the pooled proportion with its seed-clustered Wilson interval; ``bootstrap``,
+the percentile bootstrap over seeds, for every other metric (non-negative counts, flows,
+rates and times, often skewed: their interval stays inside [min, max] of the runs)."""
+
+DENOMINATOR = {"failure_rate": ("failures", "exited_ramp"), "failure_rate_unresolved": ("routed",),
+               "reversed_share": ("lane_changes",), "reversed_10s_share": ("lane_changes",)}
+"""The per-class counts whose sum is each proportion's denominator; its numerator in a run
+is proportion x denominator."""
+
+INTERVAL_TEXT = {"t": "t-interval over seeds",
+                 "proportion": "Wilson score interval of the counts pooled over seeds "
+                               "(effective size of the seed clusters)",
+                 "bootstrap": "percentile bootstrap over seeds (2000 resamples, seed 0)"}
+"""One-line description of each interval kind, for tables and captions."""
 
 
-def t_quantile_975(df: int) -> float:
-    """Two-sided 95% Student-t quantile t_{0.975, df} (table to 30, Cornish-Fisher beyond)."""
-    if df < 1:
-        return math.nan
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z = 1.959964
-    return z + (z ** 3 + z) / (4 * df) + (5 * z ** 5 + 16 * z ** 3 + 3 * z) / (96 * df ** 2)
+def _base(key: str) -> tuple[str, str]:
+    """(metric, class suffix) of a metric key, e.g. ("failure_rate", "_cav")."""
+    for c in CLASS_NAMES:
+        if key.endswith(f"_{c}") and key[:-len(c) - 1] in INTERVAL_KIND:
+            return key[:-len(c) - 1], f"_{c}"
+    return key, ""
+
+
+def interval(key: str, columns: dict):
+    """The :class:`neolane.stats.Interval` of metric ``key`` over the runs, by its
+    INTERVAL_KIND; ``columns``: metric -> per-run values (the denominators of a proportion
+    included)."""
+    from neolane import stats
+
+    base, cls = _base(key)
+    kind = INTERVAL_KIND[base]
+    values = np.asarray(columns[key], dtype=float)
+    if kind == "t":
+        return stats.t_interval(values)
+    if kind == "bootstrap":
+        return stats.bootstrap_interval(values)
+    trials = sum(np.asarray(columns[d + cls], dtype=float) for d in DENOMINATOR[base])
+    return stats.pooled_proportion(np.where(trials > 0, values * trials, 0.0), trials)
 
 
 def mean_ci(values) -> tuple[float, float, float, int]:
-    """(mean, low, high, n) with the 95% t-interval over the finite values."""
-    a = np.asarray(values, dtype=float)
-    a = a[np.isfinite(a)]
-    n = a.size
-    if n == 0:
-        return math.nan, math.nan, math.nan, 0
-    mean = float(a.mean())
-    if n == 1:
-        return mean, math.nan, math.nan, 1
-    half = t_quantile_975(n - 1) * float(a.std(ddof=1)) / math.sqrt(n)
-    return mean, mean - half, mean + half, n
+    """(mean, low, high, n): the 95% t-interval over the finite values."""
+    from neolane.stats import t_interval
+
+    return t_interval(values)
+
+
+def summarise_columns(columns: dict) -> dict:
+    """``{metric: {"mean", "low", "high", "n"}}`` over runs, each metric with its
+    INTERVAL_KIND interval; ``columns``: metric -> per-run values (every metric_names())."""
+    return {key: interval(key, columns)._asdict() for key in metric_names()}
 
 
 def summarise(runs: list[dict]) -> dict:
-    """``{metric: {"mean", "low", "high", "n"}}`` over a list of :func:`run_metrics` dicts."""
-    out = {}
-    for key in metric_names():
-        mean, low, high, n = mean_ci([r[key] for r in runs])
-        out[key] = {"mean": mean, "low": low, "high": high, "n": n}
-    return out
+    """:func:`summarise_columns` of a list of :func:`run_metrics` dicts."""
+    return summarise_columns({key: [r[key] for r in runs] for key in metric_names()})

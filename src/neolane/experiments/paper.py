@@ -9,14 +9,16 @@ is the t-interval over seeds: where the paper averages over inflows / incidents 
 penetrations, each seed's gains are averaged over those strata first (the strata of one
 seed share its random inputs, so seeds, not runs, are the independent replicates).
 Pairing is valid because both runs of a pair share every random input; the runs diverge
-only through the models' different lane changes. Failure rates are ratios of sums per seed
-(failures / (failures + ramp exits)), never means of per-run ratios.
+only through the models' different lane changes. Failure rates are ratios of sums over the
+pooled runs (failures / (failures + ramp exits)), never means of per-run ratios, with the
+Wilson interval of the counts clustered by seed (docs/model.md, "Statistics").
 """
 
 from __future__ import annotations
 
 from neolane.experiments.grid import Run, make_run, unique
 from neolane.metrics import mean_ci
+from neolane.stats import pooled_proportion
 
 INFLOWS = (800.0, 1000.0, 1200.0, 1400.0)
 PENETRATIONS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
@@ -175,15 +177,17 @@ class Results:
         return _over_seeds({s: sum(v) / len(v) for s, v in per_seed.items()})
 
     def failure_rate(self, model, group: str, **where) -> dict:
-        """Off-ramp failure rate of a vehicle group ('all', 'human', 'cav'): per seed the
-        ratio of sums failures / (failures + ramp exits) over the pooled runs (a run with
-        few routed vehicles weighs little), then the t-interval over seeds."""
+        """Off-ramp failure rate of a vehicle group ('all', 'human', 'cav'): the ratio of
+        sums failures / (failures + ramp exits) over every pooled run (each routed vehicle
+        weighs the same), with the Wilson interval at the effective size of the counts
+        clustered by seed (neolane.stats.pooled_proportion); n: seeds with routed
+        vehicles resolved."""
         fails, done = {}, {}
         for r in self.select(model, **where):
             f, e = r[f"failures_{group}"], r[f"exited_ramp_{group}"]
             fails[r["seed"]] = fails.get(r["seed"], 0.0) + f
             done[r["seed"]] = done.get(r["seed"], 0.0) + f + e
-        return _over_seeds({s: fails[s] / done[s] for s in fails if done[s] > 0})
+        return pooled_proportion([fails[s] for s in fails], [done[s] for s in fails])._asdict()
 
 
 def _over_seeds(values: dict) -> dict:

@@ -1,0 +1,130 @@
+"""Interval methods (neolane.stats) against known values, and the interval rule of the
+metric summaries (neolane.metrics.INTERVAL_KIND)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from neolane import metrics, stats
+
+Z = 1.959963984540054  # standard normal 0.975 quantile
+
+
+@pytest.mark.parametrize("n", [1, 5, 20, 263])
+def test_wilson_at_0_of_n_and_n_of_n_is_the_closed_form(n):
+    assert stats.wilson(0, n) == (0.0, pytest.approx(Z * Z / (n + Z * Z)))
+    assert stats.wilson(n, n) == (pytest.approx(n / (n + Z * Z)), 1.0)
+
+
+@pytest.mark.parametrize("s, n, low, high", [(81, 263, 0.2553, 0.3662),
+                                             (15, 148, 0.0624, 0.1605),
+                                             (0, 20, 0.0, 0.1611), (1, 29, 0.0061, 0.1718)])
+def test_wilson_matches_newcombe_1998_table(s, n, low, high):
+    # Newcombe, Statistics in Medicine 17 (1998) 857-872, Table II, method 3 (score)
+    lo, hi = stats.wilson(s, n)
+    assert (round(lo, 4), round(hi, 4)) == (low, high)
+
+
+@pytest.mark.parametrize("df, q", [(1, 12.706), (2, 4.303), (5, 2.571), (10, 2.228),
+                                   (30, 2.042), (100, 1.984), (math.inf, 1.960)])
+def test_t_quantile_matches_the_printed_table(df, q):
+    assert stats.t_quantile(df) == pytest.approx(q, abs=5e-4)
+    assert math.isnan(stats.t_quantile(0))
+
+
+def test_t_interval_hand_computed():
+    mean, low, high, n = metrics.mean_ci([1.0, 2.0, 3.0])  # the old name still works
+    half = 4.302653 / math.sqrt(3)  # s = 1
+    assert (mean, n) == (2.0, 3)
+    assert (low, high) == (pytest.approx(2 - half), pytest.approx(2 + half))
+    one = stats.t_interval([math.nan, 5.0])
+    assert one.mean == 5.0 and one.n == 1 and math.isnan(one.low)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(0, 30), min_size=2, max_size=60), st.integers(0, 2**31))
+def test_bootstrap_contains_the_mean_and_stays_in_the_data_range(values, seed):
+    iv = stats.bootstrap_interval(values, seed=seed)
+    assert min(values) <= iv.low <= iv.mean <= iv.high <= max(values)
+    assert iv.low >= 0 and iv.n == len(values)
+    assert stats.bootstrap_interval(values, seed=seed) == iv  # reproducible with its seed
+
+
+def test_bootstrap_of_a_skewed_count_does_not_go_negative_where_t_does():
+    values = [0] * 18 + [10, 40]  # rare events: the t-interval reaches below 0
+    assert stats.t_interval(values).low < 0
+    iv = stats.bootstrap_interval(values)
+    assert iv.low >= 0 and iv.mean == pytest.approx(2.5)
+    # percentile bootstrap agrees with the normal approximation on symmetric data
+    sym = np.random.default_rng(3).normal(10, 1, 400)
+    b, t = stats.bootstrap_interval(sym), stats.t_interval(sym)
+    assert b.low == pytest.approx(t.low, abs=0.03) and b.high == pytest.approx(t.high, abs=0.03)
+
+
+def test_bootstrap_beyond_its_size_limit_is_the_clipped_t_interval(monkeypatch):
+    monkeypatch.setattr(stats, "BOOTSTRAP_MAX_N", 10)
+    values = [0.0] * 11 + [50.0]
+    t = stats.t_interval(values)
+    assert t.low < 0
+    assert stats.bootstrap_interval(values) == (t.mean, 0.0, t.high, 12)
+
+
+def test_pooled_proportion_of_one_seed_is_plain_wilson():
+    iv = stats.pooled_proportion([3], [40])
+    assert (iv.mean, iv.n) == (3 / 40, 1)
+    assert (iv.low, iv.high) == stats.wilson(3, 40)
+
+
+def test_pooled_proportion_hand_computed_design_effect():
+    s, t = np.array([0.0, 4.0, 2.0, 6.0]), np.array([10.0, 10.0, 20.0, 10.0])
+    p = 12 / 50
+    var = 4 / 3 * np.sum((s - p * t) ** 2) / 50 ** 2
+    n_eff = min(50, p * (1 - p) / var) * (Z / 3.182446) ** 2
+    iv = stats.pooled_proportion(s, t)
+    assert iv.mean == pytest.approx(p) and iv.n == 4
+    assert (iv.low, iv.high) == pytest.approx(stats.wilson(p * n_eff, n_eff))
+    # seeds without trials do not count; 0 failures everywhere: low bound exactly 0
+    zero = stats.pooled_proportion([0, 0, 0], [5, 0, 7])
+    assert zero.n == 2 and zero.low == 0.0 and 0 < zero.high < 1
+
+
+def test_pooled_proportion_covers_clustered_data_where_plain_wilson_does_not():
+    rng = np.random.default_rng(1)
+    hits = {"clustered": 0, "plain": 0}
+    reps = 300
+    for _ in range(reps):
+        p = rng.beta(1, 9, size=30)  # seed-to-seed variation, mean 0.1
+        s = rng.binomial(20, p)
+        t = np.full(30, 20)
+        lo, hi = stats.pooled_proportion(s, t)[1:3]
+        hits["clustered"] += lo <= 0.1 <= hi
+        lo, hi = stats.wilson(s.sum(), t.sum())
+        hits["plain"] += lo <= 0.1 <= hi
+    assert hits["clustered"] / reps > 0.91  # nominal 0.95
+    assert hits["plain"] / reps < 0.85  # vehicles of one run are not independent
+
+
+def test_every_metric_has_an_interval_kind_and_proportions_have_denominators():
+    bases = {metrics._base(k)[0] for k in metrics.metric_names()}
+    assert bases == set(metrics.INTERVAL_KIND)
+    assert {m for m, k in metrics.INTERVAL_KIND.items() if k == "proportion"} == \
+        set(metrics.DENOMINATOR)
+
+
+def test_summaries_pool_proportions_and_keep_counts_non_negative():
+    runs = []
+    for fails, ramp in ((0, 4), (1, 1), (0, 0), (3, 5)):
+        r = {k: 1.0 for k in metrics.metric_names()}
+        r.update(failures_cav=fails, exited_ramp_cav=ramp, lane_changes_cav=fails,
+                 failure_rate_cav=fails / (fails + ramp) if fails + ramp else math.nan)
+        runs.append(r)
+    s = metrics.summarise(runs)
+    assert s["failure_rate_cav"]["mean"] == pytest.approx(4 / 14)  # ratio of sums
+    assert s["failure_rate_cav"]["n"] == 3  # the run with nothing resolved has no rate
+    assert 0 <= s["failure_rate_cav"]["low"] < 4 / 14 < s["failure_rate_cav"]["high"] <= 1
+    lc = s["lane_changes_cav"]
+    assert lc["mean"] == 1.0 and 0 <= lc["low"] <= lc["high"] <= 3
+    assert s["avg_speed_all"] == {"mean": 1.0, "low": 1.0, "high": 1.0, "n": 4}
