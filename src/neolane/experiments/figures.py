@@ -1,19 +1,31 @@
-"""The paper's four figures from stored results: every point with its 95% interval.
+"""The paper's four figures from stored results: every point with its 95% interval and the
+number of runs (seeds) behind it, in the colour-blind-safe Okabe-Ito palette.
 
-Each function returns the numbers it plotted as table rows (for the report)."""
+Intervals (neolane.experiments.paper.Results): t-intervals over seeds for gains and speeds,
+Wilson intervals of the counts pooled over seeds for failure rates. Speed and failure-rate
+axes start at 0, gain axes show 0, so that small differences look small. Each function
+returns the numbers it plotted as table rows (for the report)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from neolane.experiments.paper import (
-    BASELINE, BASE_PENETRATION, CAV_MODELS, INFLOWS, MANDATORY_NEO, PENETRATIONS, SIGMA_V,
-    SIGMA_X, Results,
+    BASELINE, BASE_PENETRATION, CAV_MODELS, INCIDENTS, INFLOWS, MANDATORY_NEO, PENETRATIONS,
+    SIGMA_V, SIGMA_X, Results,
 )
 
 SPEEDS = (("avg_speed_all", "all vehicles"), ("avg_speed_cav", "CAVs"))
-COLORS = {"Altruistic MOBIL": "tab:blue", "NEO (λp = 0)": "tab:green",
-          "NEO (λp = 1)": "tab:red", "human-only": "tab:gray"}
+GROUPS = (("all", "all vehicles"), ("human", "humans"), ("cav", "CAVs"))
+OKABE_ITO = ("#000000", "#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00",
+             "#CC79A7")
+"""Okabe & Ito (2008), distinguishable with every common colour-vision deficiency."""
+STYLE = {"Altruistic MOBIL": (OKABE_ITO[1], "s"), "NEO (λp = 0)": (OKABE_ITO[5], "^"),
+         "NEO (λp = 1)": (OKABE_ITO[6], "o"), "NEO": (OKABE_ITO[6], "o"),
+         "human-driven": (OKABE_ITO[0], "D")}
+"""(colour, marker) of each model; markers keep the series apart in greyscale too."""
+SIGMA_V_STYLE = dict(zip(SIGMA_V, ((OKABE_ITO[5], "o"), (OKABE_ITO[1], "s"),
+                                   (OKABE_ITO[3], "^"))))
 
 
 def _plt():
@@ -25,12 +37,21 @@ def _plt():
     return plt
 
 
-def _errorbar(ax, xs, stats, label, color, offset=0.0):
+def _errorbar(ax, xs, stats, label, style, offset=0.0, ls="-"):
+    color, marker = style
     means = [s["mean"] for s in stats]
     lo = [s["mean"] - s["low"] if s["n"] > 1 else 0.0 for s in stats]
     hi = [s["high"] - s["mean"] if s["n"] > 1 else 0.0 for s in stats]
-    ax.errorbar([x + offset for x in xs], means, yerr=[lo, hi], marker="o", ms=4, capsize=3,
-                label=label, color=color)
+    ax.errorbar([x + offset for x in xs], means, yerr=[lo, hi], marker=marker, ms=4,
+                capsize=3, label=label, color=color, ls=ls)
+
+
+def _runs(*series) -> str:
+    """'N runs per point' (or 'N1-N2') over every plotted interval: n counts seeds."""
+    ns = sorted({s["n"] for stats in series for s in stats if s["n"] > 0})
+    if not ns:
+        return "no runs"
+    return f"{ns[0]} runs per point" if len(ns) == 1 else f"{ns[0]}-{ns[-1]} runs per point"
 
 
 def _save(fig, out: Path, name: str) -> list[Path]:
@@ -41,147 +62,187 @@ def _save(fig, out: Path, name: str) -> list[Path]:
     return paths
 
 
-def _fmt(s: dict) -> str:
+def _fmt(s: dict, digits: int = 2) -> str:
     if s["n"] == 0:
         return "-"
     if s["n"] == 1:
-        return f"{s['mean']:.2f} (n=1)"
-    return f"{s['mean']:.2f} [{s['low']:.2f}, {s['high']:.2f}]"
+        return f"{s['mean']:.{digits}f} (n=1)"
+    return f"{s['mean']:.{digits}f} [{s['low']:.{digits}f}, {s['high']:.{digits}f}]"
+
+
+def _gain_axis(ax):
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ax.set_ylabel("avg. speed gain over human-only [%]")
 
 
 def model_parameters(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
     """Figure 1: gain in average speed (all, CAVs) per inflow, per incident and model."""
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    table = [["incident", "inflow [veh/h/lane]", "model", "gain all [%]", "gain CAVs [%]"]]
-    for i, inc in enumerate(("slow", "stopped")):
+    table = [["incident", "inflow [veh/h/lane]", "model", "gain all [%]", "gain CAVs [%]",
+              "runs"]]
+    every = []
+    for i, inc in enumerate(INCIDENTS):
         gains = {(name, metric): [res.gains(model, metric, scenario="discretionary", incident=inc,
                                             inflow=q, penetration=BASE_PENETRATION)
                                   for q in INFLOWS]
                  for name, model in CAV_MODELS.items() for metric, _ in SPEEDS}
+        every += gains.values()
         for j, (metric, what) in enumerate(SPEEDS):
             ax = axes[i, j]
             for k, name in enumerate(CAV_MODELS):
-                _errorbar(ax, INFLOWS, gains[name, metric], name, COLORS[name],
+                _errorbar(ax, INFLOWS, gains[name, metric], name, STYLE[name],
                           offset=(k - 1) * 15)
-            ax.axhline(0.0, color="k", lw=0.8)
+            _gain_axis(ax)
             ax.set_title(f"{inc} incident: {what}")
-            ax.set_ylabel("avg. speed gain over human-only [%]")
             if i == 1:
                 ax.set_xlabel("inflow [veh/h/lane]")
         for iq, q in enumerate(INFLOWS):
             for name in CAV_MODELS:
-                table.append([inc, f"{q:g}", name, _fmt(gains[name, "avg_speed_all"][iq]),
-                              _fmt(gains[name, "avg_speed_cav"][iq])])
+                a, c = gains[name, "avg_speed_all"][iq], gains[name, "avg_speed_cav"][iq]
+                table.append([inc, f"{q:g}", name, _fmt(a), _fmt(c), str(a["n"])])
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"Effect of the model parameters (discretionary, {BASE_PENETRATION:.0%} CAVs; "
-                 "mean and 95% CI over runs)")
+    fig.suptitle(f"Effect of the model parameters (discretionary, {BASE_PENETRATION:.0%} CAVs)"
+                 f"\nmean and 95% t-interval over seeds; {_runs(*every)}")
     return _save(fig, out, "fig1_model_parameters"), table
 
 
 def penetration(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
-    """Figure 2: gains vs penetration, averaged over inflows and both incidents."""
+    """Figure 2: gains vs penetration per incident, each seed averaged over the inflows."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    table = [["penetration", "model", "gain all [%]", "gain CAVs [%]"]]
-    gains = {(name, metric): [res.gains(model, metric, scenario="discretionary", penetration=p)
-                              for p in PENETRATIONS]
-             for name, model in CAV_MODELS.items() for metric, _ in SPEEDS}
-    for j, (metric, what) in enumerate(SPEEDS):
-        for k, name in enumerate(CAV_MODELS):
-            _errorbar(axes[j], PENETRATIONS, gains[name, metric], name, COLORS[name],
-                      offset=(k - 1) * 0.008)
-        axes[j].axhline(0.0, color="k", lw=0.8)
-        axes[j].set_title(what)
-        axes[j].set_xlabel("CAV penetration rate [-]")
-        axes[j].set_ylabel("avg. speed gain over human-only [%]")
-    for ip, p in enumerate(PENETRATIONS):
-        for name in CAV_MODELS:
-            table.append([f"{p:g}", name, _fmt(gains[name, "avg_speed_all"][ip]),
-                          _fmt(gains[name, "avg_speed_cav"][ip])])
-    axes[0].legend(fontsize=8)
-    fig.suptitle("Effect of the penetration rate (discretionary; averaged over inflows and "
-                 "incidents; 95% CI)")
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    table = [["incident", "penetration", "model", "gain all [%]", "gain CAVs [%]", "runs"]]
+    every = []
+    for i, inc in enumerate(INCIDENTS):
+        gains = {(name, metric): [res.gains(model, metric, scenario="discretionary",
+                                            incident=inc, penetration=p)
+                                  for p in PENETRATIONS]
+                 for name, model in CAV_MODELS.items() for metric, _ in SPEEDS}
+        every += gains.values()
+        for j, (metric, what) in enumerate(SPEEDS):
+            ax = axes[i, j]
+            for k, name in enumerate(CAV_MODELS):
+                _errorbar(ax, PENETRATIONS, gains[name, metric], name, STYLE[name],
+                          offset=(k - 1) * 0.008)
+            _gain_axis(ax)
+            ax.set_title(f"{inc} incident: {what}")
+            if i == 1:
+                ax.set_xlabel("CAV penetration rate [-]")
+        for ip, p in enumerate(PENETRATIONS):
+            for name in CAV_MODELS:
+                a, c = gains[name, "avg_speed_all"][ip], gains[name, "avg_speed_cav"][ip]
+                table.append([inc, f"{p:g}", name, _fmt(a), _fmt(c), str(a["n"])])
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"Effect of the penetration rate (discretionary)\nmean and 95% t-interval "
+                 f"over seeds, each seed averaged over the {len(INFLOWS)} inflows; "
+                 f"{_runs(*every)}")
     return _save(fig, out, "fig2_penetration"), table
 
 
 def mandatory(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
-    """Figure 3: average speed and off-ramp failure rate vs penetration."""
+    """Figure 3: average speed and off-ramp failure rate vs penetration, per vehicle group,
+    under NEO and for the same vehicles human-driven (the human-only run of the same seed:
+    the comparison the report's verdict makes)."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    table = [["penetration", "model", "avg speed all [m/s]", "failure all", "failure humans",
-              "failure CAVs"]]
-    models = {"human-only": BASELINE, "NEO": MANDATORY_NEO}
-    groups = ("all", "human", "cav")
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
+    table = [["penetration", "vehicles", "avg speed NEO [m/s]", "avg speed human-driven [m/s]",
+              "failure rate NEO", "failure rate human-driven", "runs"]]
+    models = {"NEO": MANDATORY_NEO, "human-driven": BASELINE}
     m = dict(scenario="mandatory", incident="slow")
+    speed = {(name, g): [res.level(model, f"avg_speed_{g}", penetration=p, **m)
+                         for p in PENETRATIONS] for name, model in models.items() for g, _ in GROUPS}
     fail = {(name, g): [res.failure_rate(model, g, penetration=p, **m) for p in PENETRATIONS]
-            for name, model in models.items() for g in groups}
-    speed = {}
-    series = (("human-only", "human-only", "all", "tab:gray"),
-              ("NEO: all", "NEO", "all", "tab:red"),
-              ("NEO: humans", "NEO", "human", "tab:orange"),
-              ("NEO: CAVs", "NEO", "cav", "tab:purple"))
-    for k, (label, name, group, color) in enumerate(series):
-        speed[name, group] = [res.level(models[name], f"avg_speed_{group}", penetration=p,
-                                        **m) for p in PENETRATIONS]
-        _errorbar(axes[0], PENETRATIONS, speed[name, group], label, color,
-                  offset=(k - 1.5) * 0.006)
-        _errorbar(axes[1], PENETRATIONS, fail[name, group], label, color,
-                  offset=(k - 1.5) * 0.006)
-    axes[0].set_ylabel("average speed [m/s]")
-    axes[1].set_ylabel("off-ramp failure rate [-]")
-    for ax in axes:
-        ax.set_xlabel("CAV penetration rate [-]")
-        ax.legend(fontsize=8)
-    axes[0].set_title("average speed")
-    axes[1].set_title("off-ramp failure rate")
-    fig.suptitle("Mandatory overtaking (averaged over inflows; 95% CI over seeds)")
+            for name, model in models.items() for g, _ in GROUPS}
+    reference = {g: res.failure_rate(BASELINE, g, scenario="mandatory", incident="none",
+                                     penetration=BASE_PENETRATION) for g, _ in GROUPS}
+    for j, (g, what) in enumerate(GROUPS):
+        for k, (name, ls) in enumerate((("NEO", "-"), ("human-driven", "--"))):
+            label = "NEO" if name == "NEO" else "same vehicles, human-driven"
+            _errorbar(axes[0, j], PENETRATIONS, speed[name, g], label, STYLE[name],
+                      offset=(k - 0.5) * 0.01, ls=ls)
+            _errorbar(axes[1, j], PENETRATIONS, fail[name, g], label, STYLE[name],
+                      offset=(k - 0.5) * 0.01, ls=ls)
+        if reference[g]["n"] > 0:
+            _errorbar(axes[1, j], [BASE_PENETRATION], [reference[g]],
+                      "human-driven, no slow vehicle", (OKABE_ITO[2], "*"), offset=0.02,
+                      ls="none")
+        axes[0, j].set_title(f"{what}: average speed")
+        axes[1, j].set_title(f"{what}: off-ramp failure rate")
+        axes[0, j].set_ylim(bottom=0.0)
+        axes[1, j].set_ylim(bottom=0.0)
+        axes[1, j].set_xlabel("CAV penetration rate [-]")
+    axes[0, 0].set_ylabel("average speed [m/s]")
+    axes[1, 0].set_ylabel("failures / (failures + ramp exits) [-]")
+    axes[1, 0].legend(fontsize=8, loc="upper left")
+    fig.suptitle("Mandatory overtaking: NEO (λp = 0) against the same vehicles human-driven "
+                 "(same seed)\nspeeds: mean and 95% t-interval over seeds, each averaged over "
+                 f"the {len(INFLOWS)} inflows; failure rates: failures and exits pooled over "
+                 f"seeds and inflows, 95% Wilson interval; {_runs(*speed.values())}")
     for ip, p in enumerate(PENETRATIONS):
-        for name in models:
-            table.append([f"{p:g}", name, _fmt(speed[name, "all"][ip]),
-                          *(_fmt(fail[name, g][ip]) for g in groups)])
+        for g, what in GROUPS:
+            table.append([f"{p:g}", what, _fmt(speed["NEO", g][ip]),
+                          _fmt(speed["human-driven", g][ip]), _fmt(fail["NEO", g][ip], 3),
+                          _fmt(fail["human-driven", g][ip], 3), str(speed["NEO", g][ip]["n"])])
     return _save(fig, out, "fig3_mandatory"), table
 
 
 def detection(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
-    """Figure 4: discretionary gains and mandatory metrics vs detection noise."""
+    """Figure 4: discretionary gains and mandatory metrics vs position noise sigma_x, one
+    line per speed noise sigma_v."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7))
     neo = CAV_MODELS["NEO (λp = 1)"]
-    combos = [(sx, sv) for sx in SIGMA_X for sv in SIGMA_V]
-    xs = list(range(len(combos)))
-    labels = [f"{sx:g} m\n{sv:g} m/s" for sx, sv in combos]
+    xs = list(range(len(SIGMA_X)))  # sigma_x as categories, evenly spaced
     table = [["sigma_x [m]", "sigma_v [m/s]", "disc. gain all [%]", "disc. gain CAVs [%]",
-              "mand. avg speed [m/s]", "mand. failure CAVs", "mand. failure humans"]]
+              "mand. avg speed [m/s]", "mand. failure CAVs", "mand. failure humans", "runs"]]
     d = dict(scenario="discretionary", penetration=BASE_PENETRATION)
     m = dict(scenario="mandatory", incident="slow", penetration=BASE_PENETRATION)
-    gains = {metric: [res.gains(neo, metric, sigma_x=sx, sigma_v=sv, **d) for sx, sv in combos]
-             for metric, _ in SPEEDS}
-    speed = [res.level(MANDATORY_NEO, "avg_speed_all", sigma_x=sx, sigma_v=sv, **m)
-             for sx, sv in combos]
-    fail = {g: [res.failure_rate(MANDATORY_NEO, g, sigma_x=sx, sigma_v=sv, **m)
-                for sx, sv in combos] for g in ("cav", "human")}
-    for (metric, name), color in zip(SPEEDS, ("tab:red", "tab:purple")):
-        _errorbar(axes[0], xs, gains[metric], name, color)
-    axes[0].axhline(0.0, color="k", lw=0.8)
-    axes[0].set_ylabel("avg. speed gain over human-only [%]")
-    axes[0].set_title("discretionary, NEO (λp = 1)")
-    _errorbar(axes[1], xs, speed, "all vehicles", "tab:red")
-    axes[1].set_ylabel("average speed [m/s]")
-    axes[1].set_title("mandatory, NEO: average speed")
-    for group, name, color in (("cav", "CAVs", "tab:purple"), ("human", "humans", "tab:orange")):
-        _errorbar(axes[2], xs, fail[group], name, color)
-    axes[2].set_ylabel("off-ramp failure rate [-]")
-    axes[2].set_title("mandatory, NEO: failure rate")
-    for ax in axes:
-        ax.set_xticks(xs, labels, fontsize=7)
-        ax.set_xlabel("detection noise σx, σv")
-        ax.legend(fontsize=8)
-    fig.suptitle(f"Effect of incident detection errors ({BASE_PENETRATION:.0%} CAVs; averaged "
-                 "over inflows (and incidents); 95% CI)")
-    for i, (sx, sv) in enumerate(combos):
-        table.append([f"{sx:g}", f"{sv:g}", *(_fmt(gains[metric][i]) for metric, _ in SPEEDS),
-                      _fmt(speed[i]), _fmt(fail["cav"][i]), _fmt(fail["human"][i])])
+    panels = {
+        (0, 0): ("discretionary, NEO (λp = 1): gain, all vehicles",
+                 lambda sx, sv: res.gains(neo, "avg_speed_all", sigma_x=sx, sigma_v=sv, **d)),
+        (0, 1): ("discretionary, NEO (λp = 1): gain, CAVs",
+                 lambda sx, sv: res.gains(neo, "avg_speed_cav", sigma_x=sx, sigma_v=sv, **d)),
+        (1, 0): ("mandatory, NEO (λp = 0): average speed, all vehicles",
+                 lambda sx, sv: res.level(MANDATORY_NEO, "avg_speed_all", sigma_x=sx,
+                                          sigma_v=sv, **m)),
+        (1, 1): ("mandatory, NEO (λp = 0): failure rate, CAVs",
+                 lambda sx, sv: res.failure_rate(MANDATORY_NEO, "cav", sigma_x=sx, sigma_v=sv,
+                                                 **m)),
+        (1, 2): ("mandatory, NEO (λp = 0): failure rate, humans",
+                 lambda sx, sv: res.failure_rate(MANDATORY_NEO, "human", sigma_x=sx,
+                                                 sigma_v=sv, **m)),
+    }
+    values = {pos: {sv: [f(sx, sv) for sx in SIGMA_X] for sv in SIGMA_V}
+              for pos, (_, f) in panels.items()}
+    for pos, (title, _) in panels.items():
+        ax = axes[pos]
+        for k, sv in enumerate(SIGMA_V):
+            _errorbar(ax, xs, values[pos][sv], f"σv = {sv:g} m/s", SIGMA_V_STYLE[sv],
+                      offset=(k - 1) * 0.08)
+        ax.set_title(title, fontsize=10)
+        ax.set_xticks(xs, [f"{sx:g}" for sx in SIGMA_X])
+        ax.set_xlim(-0.5, len(xs) - 0.5)
+        ax.set_xlabel("position noise σx [m]")
+        if pos[0] == 0:
+            _gain_axis(ax)
+        else:
+            ax.set_ylim(bottom=0.0)
+    axes[1, 0].set_ylabel("average speed [m/s]")
+    axes[1, 1].set_ylabel("failures / (failures + ramp exits) [-]")
+    axes[0, 2].axis("off")
+    axes[0, 2].legend(*axes[0, 0].get_legend_handles_labels(), title="speed noise",
+                      loc="center")
+    fig.suptitle(f"Effect of incident detection errors ({BASE_PENETRATION:.0%} CAVs)\n"
+                 "gains and speeds: mean and 95% t-interval over seeds, each averaged over the "
+                 f"inflows (and incidents); failure rates: pooled, 95% Wilson interval; "
+                 f"{_runs(*(s for v in values.values() for s in v.values()))}")
+    fig.tight_layout()
+    for sx in SIGMA_X:
+        for sv in SIGMA_V:
+            i = SIGMA_X.index(sx)
+            row = [values[pos][sv][i] for pos in ((0, 0), (0, 1), (1, 0), (1, 1), (1, 2))]
+            table.append([f"{sx:g}", f"{sv:g}", _fmt(row[0]), _fmt(row[1]), _fmt(row[2]),
+                          _fmt(row[3], 3), _fmt(row[4], 3), str(row[0]["n"])])
     return _save(fig, out, "fig4_detection"), table
 
 

@@ -147,10 +147,13 @@ def write(out: Path, res: Results, figures: dict, n_runs: int, wall: float) -> P
              f"{wall:.0f} s of wall time.", "",
              "Gains are paired differences against the human-only baseline (same seed: same "
              "arrivals, lanes, routes and noise; common random numbers), in % of the "
-             "baseline. Intervals are 95% t-intervals over seeds; where a point pools strata "
-             "(inflows, incidents, penetrations) each seed is first averaged over them, and "
-             "failure rates are ratios of sums per seed. See docs/model.md for every "
-             "modelling choice.", "", "## Findings", "",
+             "baseline. Intervals are 95%: for gains and speeds the t-interval over seeds (where "
+             "a point pools strata (inflows, incidents, penetrations) each seed is first "
+             "averaged over them); failure rates are failures / (failures + ramp exits) pooled "
+             "over the point's runs, with the Wilson score interval at the effective sample "
+             "size of the counts clustered by seed (inside [0, 1]; docs/model.md, "
+             "\"Statistics\"). Tables give the runs (seeds) per point. See docs/model.md for "
+             "every modelling choice.", "", "## Findings", "",
              "Verdict rules: *holds* when every stated comparison is true, *does not hold* "
              "when none is, *mixed* otherwise; comparisons use the means, 'improves' needs "
              "the 95% interval above 0.", "",
