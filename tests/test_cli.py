@@ -26,10 +26,10 @@ def test_json_summary_has_ci_per_class(capsys):
     per_run = np.array([r["avg_speed_all"] for r in out["runs"]], dtype=float)
     assert per_run.size == 3 and np.all(np.isfinite(per_run))
     assert speed["mean"] == pytest.approx(per_run.mean(), rel=1e-12)
-    half = 4.303 * per_run.std(ddof=1) / math.sqrt(3)  # t_{0.975, 2}
+    half = 4.302653 * per_run.std(ddof=1) / math.sqrt(3)  # t_{0.975, 2}
     assert half > 0  # the seeds differ
-    assert speed["high"] - speed["mean"] == pytest.approx(half, rel=1e-9)
-    assert speed["mean"] - speed["low"] == pytest.approx(half, rel=1e-9)
+    assert speed["high"] - speed["mean"] == pytest.approx(half, rel=1e-6)
+    assert speed["mean"] - speed["low"] == pytest.approx(half, rel=1e-6)
     assert out["seeds"] == [0, 1, 2]
     assert out["spec"]["demand"]["penetration"] == 0.3
     cav = [r["entered_cav"] for r in out["runs"]]

@@ -214,7 +214,7 @@ def test_gains_are_averaged_per_seed_over_pooled_strata():
     g = res.gains({"model": "neo", "lambda_p": 1.0}, "avg_speed_all", scenario="discretionary")
     # 4 seeds (not 8 runs): gains 10, 20, 30, 40 %
     assert g["n"] == 4 and g["mean"] == pytest.approx(25.0)
-    half = 3.182 * np.std([10, 20, 30, 40], ddof=1) / 2
+    half = 3.182446 * np.std([10, 20, 30, 40], ddof=1) / 2
     assert g["high"] - g["mean"] == pytest.approx(half)
 
 

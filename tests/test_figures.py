@@ -59,7 +59,8 @@ def test_fig3_compares_with_the_same_vehicles_human_driven(res, drawn, tmp_path)
             expect = [res.level(model, f"avg_speed_{g}", penetration=p, **m)
                       for p in paper.PENETRATIONS]
             assert list(_line(speed, label).get_ydata()) == pytest.approx(_means(expect))
-        assert speed.get_ylim()[0] == 0.0 and fail.get_ylim()[0] == 0.0
+        low, high = speed.get_ylim()
+        assert low >= 0.0 and high - low >= figures.SPEED_SPAN and fail.get_ylim()[0] == 0.0
     assert f"{SEEDS} runs per point" in drawn[0]._suptitle.get_text()
     assert table[0][-1] == "runs" and {r[-1] for r in table[1:]} == {str(SEEDS)}
 
@@ -76,8 +77,8 @@ def test_fig4_draws_one_line_per_sigma_v_over_sigma_x(res, drawn, tmp_path):
         assert np.ptp(np.diff(line.get_xdata())) == pytest.approx(0.0)  # sigma_x in order
     labels = [t.get_text() for t in ax.get_xticklabels()]
     assert labels == [f"{sx:g}" for sx in paper.SIGMA_X]
-    speed = drawn[0].axes[3]
-    assert speed.get_ylim()[0] == 0.0  # 0.1 m/s does not fill the axis
+    low, high = drawn[0].axes[3].get_ylim()  # mandatory speed: 0.1 m/s does not fill it
+    assert high - low >= figures.SPEED_SPAN
 
 
 def test_fig2_has_one_row_per_incident(res, drawn, tmp_path):

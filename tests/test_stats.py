@@ -128,3 +128,27 @@ def test_summaries_pool_proportions_and_keep_counts_non_negative():
     lc = s["lane_changes_cav"]
     assert lc["mean"] == 1.0 and 0 <= lc["low"] <= lc["high"] <= 3
     assert s["avg_speed_all"] == {"mean": 1.0, "low": 1.0, "high": 1.0, "n": 4}
+
+
+def test_cli_summary_uses_the_declared_intervals(capsys):
+    import json
+
+    from neolane.cli import format_table, main
+
+    assert main(["run", "mandatory", "--penetration", "0.3", "--horizon", "120", "--seeds", "4",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    runs, summary = out["runs"], out["summary"]
+    fails = sum(r["failures_all"] for r in runs)
+    done = fails + sum(r["exited_ramp_all"] for r in runs)
+    rate = summary["failure_rate_all"]
+    assert rate["mean"] == pytest.approx(fails / done)  # pooled, not a mean of run rates
+    assert 0.0 <= rate["low"] <= rate["mean"] <= rate["high"] <= 1.0
+    for key in ("exited_ramp_all", "failures_cav", "lane_changes_cav", "waiting"):
+        values = [r[key] for r in runs]
+        s = summary[key]
+        assert min(values) <= s["low"] <= s["mean"] <= s["high"] <= max(values), key
+    speed = [r["avg_speed_all"] for r in runs]
+    assert summary["avg_speed_all"]["low"] == pytest.approx(stats.t_interval(speed).low)
+    text = format_table(summary)
+    assert "4 runs; 95% intervals" in text and "Wilson" in text and "bootstrap" in text

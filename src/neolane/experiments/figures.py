@@ -2,9 +2,10 @@
 number of runs (seeds) behind it, in the colour-blind-safe Okabe-Ito palette.
 
 Intervals (neolane.experiments.paper.Results): t-intervals over seeds for gains and speeds,
-Wilson intervals of the counts pooled over seeds for failure rates. Speed and failure-rate
-axes start at 0, gain axes show 0, so that small differences look small. Each function
-returns the numbers it plotted as table rows (for the report)."""
+Wilson intervals of the counts pooled over seeds for failure rates. Gain axes show 0,
+failure-rate axes start at 0, speed axes span at least SPEED_SPAN, so that small differences
+look small; legends sit below the panels, off the data. Each function returns the numbers it
+plotted as table rows (for the report)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,8 @@ STYLE = {"Altruistic MOBIL": (OKABE_ITO[1], "s"), "NEO (λp = 0)": (OKABE_ITO[5]
          "NEO (λp = 1)": (OKABE_ITO[6], "o"), "NEO": (OKABE_ITO[6], "o"),
          "human-driven": (OKABE_ITO[0], "D")}
 """(colour, marker) of each model; markers keep the series apart in greyscale too."""
+SPEED_SPAN = 4.0
+"""Least span of a speed axis [m/s]: 0.1 m/s fills 2.5% of it."""
 SIGMA_V_STYLE = dict(zip(SIGMA_V, ((OKABE_ITO[5], "o"), (OKABE_ITO[1], "s"),
                                    (OKABE_ITO[3], "^"))))
 
@@ -70,6 +73,23 @@ def _fmt(s: dict, digits: int = 2) -> str:
     return f"{s['mean']:.{digits}f} [{s['low']:.{digits}f}, {s['high']:.{digits}f}]"
 
 
+def _speed_axis(ax):
+    """Widen the y-axis to at least SPEED_SPAN around its data, not below 0."""
+    low, high = ax.get_ylim()
+    if high - low < SPEED_SPAN:
+        mid = (low + high) / 2
+        low = max(0.0, mid - SPEED_SPAN / 2)
+        ax.set_ylim(low, low + SPEED_SPAN)
+    ax.set_ylabel("average speed [m/s]")
+
+
+def _legend_below(fig, ax, **kw):
+    """The legend of ``ax``'s series for the whole figure, below the panels."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+               ncol=len(labels), frameon=False, **kw)
+
+
 def _gain_axis(ax):
     ax.axhline(0.0, color="0.5", lw=0.8)
     ax.set_ylabel("avg. speed gain over human-only [%]")
@@ -101,7 +121,8 @@ def model_parameters(res: Results, out: Path) -> tuple[list[Path], list[list[str
             for name in CAV_MODELS:
                 a, c = gains[name, "avg_speed_all"][iq], gains[name, "avg_speed_cav"][iq]
                 table.append([inc, f"{q:g}", name, _fmt(a), _fmt(c), str(a["n"])])
-    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    _legend_below(fig, axes[0, 0])
     fig.suptitle(f"Effect of the model parameters (discretionary, {BASE_PENETRATION:.0%} CAVs)"
                  f"\nmean and 95% t-interval over seeds; {_runs(*every)}")
     return _save(fig, out, "fig1_model_parameters"), table
@@ -132,7 +153,8 @@ def penetration(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
             for name in CAV_MODELS:
                 a, c = gains[name, "avg_speed_all"][ip], gains[name, "avg_speed_cav"][ip]
                 table.append([inc, f"{p:g}", name, _fmt(a), _fmt(c), str(a["n"])])
-    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    _legend_below(fig, axes[0, 0])
     fig.suptitle(f"Effect of the penetration rate (discretionary)\nmean and 95% t-interval "
                  f"over seeds, each seed averaged over the {len(INFLOWS)} inflows; "
                  f"{_runs(*every)}")
@@ -164,20 +186,21 @@ def mandatory(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
                       offset=(k - 0.5) * 0.01, ls=ls)
         if reference[g]["n"] > 0:
             _errorbar(axes[1, j], [BASE_PENETRATION], [reference[g]],
-                      "human-driven, no slow vehicle", (OKABE_ITO[2], "*"), offset=0.02,
+                      "human-driven, no slow vehicle", (OKABE_ITO[2], "X"), offset=0.02,
                       ls="none")
         axes[0, j].set_title(f"{what}: average speed")
         axes[1, j].set_title(f"{what}: off-ramp failure rate")
-        axes[0, j].set_ylim(bottom=0.0)
+        _speed_axis(axes[0, j])
         axes[1, j].set_ylim(bottom=0.0)
+        axes[1, j].set_ylabel("failures / (failures + ramp exits) [-]")
         axes[1, j].set_xlabel("CAV penetration rate [-]")
-    axes[0, 0].set_ylabel("average speed [m/s]")
-    axes[1, 0].set_ylabel("failures / (failures + ramp exits) [-]")
-    axes[1, 0].legend(fontsize=8, loc="upper left")
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    _legend_below(fig, axes[1, 0])
     fig.suptitle("Mandatory overtaking: NEO (λp = 0) against the same vehicles human-driven "
-                 "(same seed)\nspeeds: mean and 95% t-interval over seeds, each averaged over "
-                 f"the {len(INFLOWS)} inflows; failure rates: failures and exits pooled over "
-                 f"seeds and inflows, 95% Wilson interval; {_runs(*speed.values())}")
+                 "(same seeds)\nspeeds: mean and 95% t-interval over seeds, each seed averaged "
+                 f"over the {len(INFLOWS)} inflows\nfailure rates: failures and ramp exits "
+                 "pooled over seeds and inflows, 95% Wilson interval (seed-clustered); "
+                 f"{_runs(*speed.values())}")
     for ip, p in enumerate(PENETRATIONS):
         for g, what in GROUPS:
             table.append([f"{p:g}", what, _fmt(speed["NEO", g][ip]),
@@ -225,18 +248,20 @@ def detection(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
         ax.set_xlabel("position noise σx [m]")
         if pos[0] == 0:
             _gain_axis(ax)
+        elif pos == (1, 0):
+            _speed_axis(ax)
         else:
             ax.set_ylim(bottom=0.0)
-    axes[1, 0].set_ylabel("average speed [m/s]")
-    axes[1, 1].set_ylabel("failures / (failures + ramp exits) [-]")
+            ax.set_ylabel("failures / (failures + ramp exits) [-]")
     axes[0, 2].axis("off")
     axes[0, 2].legend(*axes[0, 0].get_legend_handles_labels(), title="speed noise",
                       loc="center")
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
     fig.suptitle(f"Effect of incident detection errors ({BASE_PENETRATION:.0%} CAVs)\n"
-                 "gains and speeds: mean and 95% t-interval over seeds, each averaged over the "
-                 f"inflows (and incidents); failure rates: pooled, 95% Wilson interval; "
+                 "gains and speeds: mean and 95% t-interval over seeds, each seed averaged over "
+                 "the inflows (and incidents)\nfailure rates: failures and ramp exits pooled "
+                 "over seeds and inflows, 95% Wilson interval (seed-clustered); "
                  f"{_runs(*(s for v in values.values() for s in v.values()))}")
-    fig.tight_layout()
     for sx in SIGMA_X:
         for sv in SIGMA_V:
             i = SIGMA_X.index(sx)
