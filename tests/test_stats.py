@@ -35,6 +35,16 @@ def test_t_quantile_matches_the_printed_table(df, q):
     assert math.isnan(stats.t_quantile(0))
 
 
+def test_t_quantile_is_scipy_stats_t_ppf():
+    from scipy.stats import norm, t
+
+    for df in (1, 2, 3, 7, 29, 99, 1000):
+        for level in (0.9, 0.95, 0.99):
+            assert stats.t_quantile(df, level) == pytest.approx(t.ppf(0.5 + level / 2, df),
+                                                                rel=1e-12)
+    assert stats.t_quantile(math.inf) == pytest.approx(norm.ppf(0.975), rel=1e-12)
+
+
 def test_t_interval_hand_computed():
     mean, low, high, n = metrics.mean_ci([1.0, 2.0, 3.0])  # the old name still works
     half = 4.302653 / math.sqrt(3)  # s = 1
@@ -152,3 +162,20 @@ def test_cli_summary_uses_the_declared_intervals(capsys):
     assert summary["avg_speed_all"]["low"] == pytest.approx(stats.t_interval(speed).low)
     text = format_table(summary)
     assert "4 runs; 95% intervals" in text and "Wilson" in text and "bootstrap" in text
+
+
+def test_wilson_refuses_more_successes_than_trials():
+    with pytest.raises(ValueError, match="successes: must be in"):
+        stats.wilson(5, 4)
+    assert stats.wilson(1e-17 + 4 * (1 / 3) * 3, 4) == stats.wilson(4, 4)
+
+
+def test_bootstrap_agrees_with_scipy_within_monte_carlo_error():
+    from scipy.stats import bootstrap
+
+    values = np.random.default_rng(11).poisson(1.5, 60).astype(float)
+    ours = stats.bootstrap_interval(values, resamples=20000)
+    ref = bootstrap((values,), np.mean, n_resamples=20000, method="percentile",
+                    rng=np.random.default_rng(5)).confidence_interval
+    assert ours.low == pytest.approx(ref.low, abs=0.03)
+    assert ours.high == pytest.approx(ref.high, abs=0.03)

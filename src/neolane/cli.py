@@ -399,7 +399,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         print(f"{opts.scenario}: {spec.incident.kind} incident, "
               f"{spec.demand.inflow:g} veh/h/lane, penetration {spec.demand.penetration:g} "
-              f"({opts.model}), {len(seeds)} seeds, {opts.backend}; mean (proportions: pooled) [95% interval]")
+              f"({opts.model}), {len(seeds)} seeds, {opts.backend}; "
+              "mean (proportions: pooled) [95% interval]")
         print(format_table(summary))
         for path in written:
             print(f"wrote {path} (configuration: {path}.config.toml)")

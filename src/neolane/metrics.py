@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from neolane import layout as L
+from neolane import stats
 
 CLASS_NAMES = ("all", "human", "cav")
 """Metric groups: every counted vehicle, humans, CAVs."""
@@ -84,7 +85,7 @@ def metric_names() -> list[str]:
 
 
 INTERVAL_KIND = {
-    **{m: "t" for m in ("avg_speed",)},
+    "avg_speed": "t",
     **{m: "proportion" for m in ("failure_rate", "failure_rate_unresolved", "reversed_share",
                                   "reversed_10s_share")},
     **{m: "bootstrap" for m in ("entered", "exited", "exited_ramp", "outflow", "lane_changes",
@@ -106,7 +107,8 @@ is proportion x denominator."""
 INTERVAL_TEXT = {"t": "t-interval over seeds",
                  "proportion": "Wilson score interval of the counts pooled over seeds "
                                "(effective size of the seed clusters)",
-                 "bootstrap": "percentile bootstrap over seeds (2000 resamples, seed 0)"}
+                 "bootstrap": f"percentile bootstrap over seeds ({stats.BOOTSTRAP_RESAMPLES} "
+                              f"resamples, seed {stats.BOOTSTRAP_SEED})"}
 """One-line description of each interval kind, for tables and captions."""
 
 
@@ -122,8 +124,6 @@ def interval(key: str, columns: dict):
     """The :class:`neolane.stats.Interval` of metric ``key`` over the runs, by its
     INTERVAL_KIND; ``columns``: metric -> per-run values (the denominators of a proportion
     included)."""
-    from neolane import stats
-
     base, cls = _base(key)
     kind = INTERVAL_KIND[base]
     values = np.asarray(columns[key], dtype=float)
@@ -135,11 +135,9 @@ def interval(key: str, columns: dict):
     return stats.pooled_proportion(np.where(trials > 0, values * trials, 0.0), trials)
 
 
-def mean_ci(values) -> tuple[float, float, float, int]:
+def mean_ci(values) -> stats.Interval:
     """(mean, low, high, n): the 95% t-interval over the finite values."""
-    from neolane.stats import t_interval
-
-    return t_interval(values)
+    return stats.t_interval(values)
 
 
 def summarise_columns(columns: dict) -> dict:

@@ -1,4 +1,4 @@
-"""Confidence intervals over seeds (scipy.stats): the t-interval for means, the percentile
+"""Confidence intervals over seeds: the t-interval for means (scipy), the percentile
 bootstrap for non-negative quantities, and the Wilson score interval for proportions.
 
 Seeds are the independent replicates: the vehicles of one run interact (one jam makes
@@ -48,10 +48,12 @@ def _finite(values) -> np.ndarray:
 
 
 def t_quantile(df: float, level: float = LEVEL) -> float:
-    """Two-sided Student-t quantile t_{(1+level)/2, df}; NaN for df < 1."""
-    from scipy import stats
+    """Two-sided Student-t quantile t_{(1+level)/2, df} (df = inf: the normal one); NaN for
+    df < 1. scipy.special.stdtrit is what scipy.stats.t.ppf evaluates; importing
+    scipy.special alone takes a third of the time of scipy.stats."""
+    from scipy import special
 
-    return float(stats.t.ppf(0.5 + level / 2, df)) if df >= 1 else math.nan
+    return float(special.stdtrit(df, 0.5 + level / 2)) if df >= 1 else math.nan
 
 
 def t_interval(values, level: float = LEVEL) -> Interval:
@@ -71,9 +73,10 @@ def t_interval(values, level: float = LEVEL) -> Interval:
 def bootstrap_interval(values, level: float = LEVEL, resamples: int = BOOTSTRAP_RESAMPLES,
                        seed: int = BOOTSTRAP_SEED) -> Interval:
     """Mean with the percentile bootstrap interval over the values (non-negative counts
-    and rates): inside [min, max] of the data, reproducible with ``seed``."""
-    from scipy import stats
-
+    and rates): the (1 -/+ level)/2 quantiles of the means of ``resamples`` resamples with
+    replacement (Efron & Tibshirani 1993, ch. 13; what ``scipy.stats.bootstrap(...,
+    method="percentile")`` computes, without its per-call overhead: a summary has ~50 of
+    them). Inside [min, max] of the data, reproducible with ``seed``."""
     a = _finite(values)
     n = a.size
     if n < 2:
@@ -84,22 +87,26 @@ def bootstrap_interval(values, level: float = LEVEL, resamples: int = BOOTSTRAP_
     if n > BOOTSTRAP_MAX_N:
         t = t_interval(a, level)
         return Interval(mean, max(t.low, lo), min(t.high, hi), n)
-    res = stats.bootstrap((a,), np.mean, n_resamples=resamples, confidence_level=level,
-                          method="percentile", vectorized=True,
-                          batch=max(1, 2_000_000 // n), rng=np.random.default_rng(seed))
-    ci = res.confidence_interval
-    return Interval(mean, float(ci.low), float(ci.high), n)
+    rng = np.random.default_rng(seed)
+    means = np.empty(resamples)
+    chunk = max(1, 1_000_000 // n)  # resamples per draw: bounded memory
+    for start in range(0, resamples, chunk):
+        k = min(chunk, resamples - start)
+        means[start:start + k] = a[rng.integers(0, n, size=(k, n))].mean(axis=1)
+    low, high = np.quantile(means, [0.5 - level / 2, 0.5 + level / 2])
+    return Interval(mean, float(low), float(high), n)
 
 
 def wilson(successes: float, trials: float, level: float = LEVEL) -> tuple[float, float]:
     """Wilson score interval of a proportion successes / trials (trials > 0; both may be
     non-integer effective counts): always inside [0, 1]."""
-    from scipy import stats
-
     if trials <= 0:
         return math.nan, math.nan
-    z = float(stats.norm.ppf(0.5 + level / 2))
+    z = t_quantile(math.inf, level)
     p = successes / trials
+    if not -1e-12 <= p <= 1 + 1e-12:
+        raise ValueError(f"successes: must be in [0, trials = {trials:g}], got {successes:g}")
+    p = min(max(p, 0.0), 1.0)  # rounding of effective counts
     centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
     half = z / (1 + z * z / trials) * math.sqrt(p * (1 - p) / trials
                                                 + z * z / (4 * trials * trials))
@@ -132,7 +139,6 @@ def pooled_proportion(successes, trials, level: float = LEVEL) -> Interval:
         var = m / (m - 1) * float(np.sum((s - p * t) ** 2)) / total ** 2
         if var > 0 and 0 < p < 1:
             n_eff = min(total, p * (1 - p) / var)
-        z = t_quantile(math.inf, level)
-        n_eff *= (z / t_quantile(m - 1, level)) ** 2
+        n_eff *= (t_quantile(math.inf, level) / t_quantile(m - 1, level)) ** 2
     low, high = wilson(p * n_eff, n_eff, level)
     return Interval(p, low, high, m)

@@ -172,7 +172,8 @@ def mandatory(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
     models = {"NEO": MANDATORY_NEO, "human-driven": BASELINE}
     m = dict(scenario="mandatory", incident="slow")
     speed = {(name, g): [res.level(model, f"avg_speed_{g}", penetration=p, **m)
-                         for p in PENETRATIONS] for name, model in models.items() for g, _ in GROUPS}
+                         for p in PENETRATIONS]
+             for name, model in models.items() for g, _ in GROUPS}
     fail = {(name, g): [res.failure_rate(model, g, penetration=p, **m) for p in PENETRATIONS]
             for name, model in models.items() for g, _ in GROUPS}
     reference = {g: res.failure_rate(BASELINE, g, scenario="mandatory", incident="none",
