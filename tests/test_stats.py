@@ -179,3 +179,21 @@ def test_bootstrap_agrees_with_scipy_within_monte_carlo_error():
                     rng=np.random.default_rng(5)).confidence_interval
     assert ours.low == pytest.approx(ref.low, abs=0.03)
     assert ours.high == pytest.approx(ref.high, abs=0.03)
+
+
+def test_paper_failure_rate_pools_counts_over_seeds_and_inflows():
+    from neolane.experiments import paper
+
+    rows = []
+    for seed, q, f, e in ((0, 800.0, 1, 1), (0, 1400.0, 0, 8), (1, 800.0, 3, 17),
+                          (2, 800.0, 0, 0)):
+        rows.append({"scenario": "mandatory", "incident": "slow", "inflow": q,
+                     "penetration": 0.2, "seed": seed, "model": "neo", "lambda_p": 0.0,
+                     "sigma_x": 0.0, "sigma_v": 0.0, "failures_cav": float(f),
+                     "exited_ramp_cav": float(e)})
+    res = paper.Results({k: [r[k] for r in rows] for k in rows[0]})
+    rate = res.failure_rate(paper.MANDATORY_NEO, "cav", scenario="mandatory")
+    # 4 failures of 30 resolved (a mean of per-seed ratios: (1/10 + 3/20) / 2 = 0.125)
+    assert rate["mean"] == pytest.approx(4 / 30) and rate["n"] == 2  # seed 2: none resolved
+    assert (rate["low"], rate["high"]) == pytest.approx(
+        stats.pooled_proportion([1, 3], [10, 20])[1:3])
