@@ -4,7 +4,8 @@ bootstrap for non-negative quantities, and the Wilson score interval for proport
 Seeds are the independent replicates: the vehicles of one run interact (one jam makes
 several failures), so every interval is over seeds, and the Wilson interval of a pooled
 proportion uses the effective sample size of the seed-clustered counts (docs/model.md,
-"Statistics"). Every function drops non-finite values and returns an :class:`Interval`.
+"Statistics"). The interval functions drop non-finite values and return an
+:class:`Interval`.
 scipy is imported inside the functions, never at ``import neolane``.
 """
 
@@ -26,7 +27,7 @@ interval)."""
 BOOTSTRAP_MAX_N = 10_000
 """Above this many values the bootstrap is replaced by the t-interval clipped to the data's
 range [min, max] (the central limit theorem holds there, and 2000 resamples of n values would
-cost more than the runs)."""
+dominate the time of a summary)."""
 
 
 class Interval(NamedTuple):
