@@ -1,4 +1,4 @@
-"""Command line: ``neolane run | reproduce | sweep | results``.
+"""Command line: ``neolane run | reproduce | sweep | results | view``.
 
 Bad input (unknown scenario or field, a value out of range, an output that cannot be
 written, a file that is not a neolane store) prints one line naming the problem and exits
@@ -23,12 +23,13 @@ from neolane.experiments.grid import MAX_SWEEP_RUNS
 from neolane.settings import BY_ALIAS, SECTIONS, ParamError, Setting, resolve
 from neolane.settings.run import MAX_SEEDS, PRESETS, PRESETS_DIR
 from neolane.settings.schema import is_multiple
+from neolane.viewer import command as view_command
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 OUTPUT_SUFFIXES = {"trajectories": (".csv", ".parquet"), "plot": (".png", ".svg", ".pdf"),
                    "detectors": (".csv", ".parquet"), "heatmap": (".png", ".svg", ".pdf"),
-                   "fd": (".png", ".svg", ".pdf")}
+                   "fd": (".png", ".svg", ".pdf"), "view": (".html",)}
 MAX_RECORDING_BYTES = 2 * 2 ** 30
 """Most memory the trajectories of one recorded run may pre-allocate (the engine's row
 buffer: every vehicle that fits on the road at every recorded step)."""
@@ -164,6 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_run_parser(sub)
     _add_experiment_parsers(sub)
+    view_command.add_parser(sub)
     return parser
 
 
@@ -388,6 +390,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             except OSError as e:
                 raise OutputError(f"plot: cannot write {path}: {e.strerror or e}") from None
             written.append(path)
+        if opts.view:
+            from neolane.viewer import view_recording
+
+            written.append(view_recording(rec, spec, opts.view, title))
     for path in written:
         cfg = Path(f"{path}.config.toml")
         try:
@@ -545,7 +551,7 @@ def _closed_stdout() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``neolane`` console script."""
     commands = {"run": cmd_run, "reproduce": cmd_reproduce, "sweep": cmd_sweep,
-                "results": cmd_results, "presets": cmd_presets}
+                "results": cmd_results, "presets": cmd_presets, "view": view_command.cmd_view}
     warnings.formatwarning = lambda message, *_, **__: f"neolane: warning: {message}\n"
     try:
         args = build_parser().parse_args(argv)

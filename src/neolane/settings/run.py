@@ -65,6 +65,10 @@ class RunOptions(Section):
                                   type=str)
     fd: str | None = setting(None, "", "draw the first seed's fundamental diagram (flow vs "
                              "density of the detectors) to FILE (.png, .svg or .pdf)", type=str)
+    view: str | None = setting(
+        None, "", "write the first seed's replay viewer to FILE.html: one self-contained page "
+        "(no network, no server) animating the run from above; needs no --trajectories "
+        "(recorded in memory)", type=str)
     json: bool = setting(False, "", "print the results as JSON instead of a table")
     backend: str = setting(
         "engine", "", "simulator: engine (the compiled engine) or sumo (Eclipse SUMO through "

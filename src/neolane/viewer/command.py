@@ -1,0 +1,58 @@
+"""``neolane view TRAJ.csv|.parquet --out run.html``: the viewer page of written
+trajectories. The road geometry comes from ``--config FILE.toml``, else from the resolved
+configuration ``neolane run`` writes beside the trajectories (``TRAJ.csv.config.toml``),
+else it is inferred from the rows (``RoadMeta.infer``; the page says so)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    """Register ``view`` on the CLI's subparsers."""
+    p = sub.add_parser(
+        "view", help="write a browser replay viewer (one self-contained HTML file) of "
+                     "recorded trajectories",
+        description="Write one self-contained HTML page (no network, no server) that "
+                    "animates recorded trajectories (neolane run --trajectories) from above: "
+                    "lanes, the incident vehicle, the off-ramp, vehicles by class or speed, "
+                    "lane changes with their reason (read from TRAJ_lanechanges.csv beside "
+                    "the trajectories). The road geometry is read from --config, else from "
+                    "TRAJ.config.toml beside the trajectories, else inferred from the rows.")
+    p.add_argument("trajectories", metavar="TRAJ", help="TRAJ.csv or TRAJ.parquet")
+    p.add_argument("--out", required=True, metavar="FILE.html", help="the page to write")
+    p.add_argument("--config", metavar="FILE.toml", default=None,
+                   help="the run's configuration (default: TRAJ.config.toml if it exists)")
+    p.add_argument("--title", default="", help="title of the page (default: from the "
+                   "configuration, else the file name)")
+
+
+def road_meta(fcd: dict, traj: Path, config: str | None, title: str):
+    """The RoadMeta of ``neolane view`` (see the module docstring)."""
+    from neolane.settings import ParamError
+    from neolane.viewer.encode import codes
+    from neolane.viewer.meta import RoadMeta
+
+    beside = Path(f"{traj}.config.toml")
+    if config is not None or beside.is_file():
+        path = Path(config) if config is not None else beside
+        if not path.is_file():
+            raise ParamError(f"config: no such file: {path}")
+        return RoadMeta.from_config(path, title)
+    return RoadMeta.infer(codes(fcd), title or traj.name)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """``neolane view``: read, check, write the page, print its path."""
+    from neolane.cli import check_output_file
+    from neolane.viewer.page import check_out_path, write_viewer
+    from neolane.viewer.read import read_trajectories
+
+    check_output_file("out", check_out_path(args.out))
+    traj = Path(args.trajectories)
+    fcd, lc = read_trajectories(traj)
+    meta = road_meta(fcd, traj, args.config, args.title)
+    path = write_viewer(fcd, lc, meta, args.out)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB; road geometry: {meta.source})")
+    return 0
