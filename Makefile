@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 CONSTRAINTS := constraints.txt
 
-.PHONY: demo test bench clean constraints
+.PHONY: demo test bench clean constraints browser
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,17 @@ $(VENV)/.installed: pyproject.toml $(CONSTRAINTS) | $(BIN)/activate
 $(VENV)/.installed-dev: pyproject.toml $(CONSTRAINTS) | $(BIN)/activate
 	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e ".[dev,sumo,cluster]"
 	touch $(VENV)/.installed $@
+
+# headless Chromium for the viewer's browser tests (tests/test_viewer_browser.py, driven by
+# Playwright with this browser; Playwright downloads none): Debian's package, installed with
+# apt-get when missing (CI runs as root on Debian); elsewhere install it by hand
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+			echo "installing chromium (apt-get) for the viewer's browser tests"; \
+			DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+			DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+		else echo "no chromium: the viewer's browser tests will be skipped (apt-get install chromium)"; fi; }
 
 # regenerate the pins from the dev environment (after changing pyproject.toml's dependencies)
 constraints: $(VENV)/.installed-dev
@@ -32,7 +43,7 @@ demo: $(VENV)/.installed
 	@echo "demo outputs: out/reproduction/report.md and its figures (fig1..fig4 .png/.svg),"
 	@echo "  out/demo_time_space.png, out/demo_fcd.csv, out/demo_fcd_lanechanges.csv"
 
-test: $(VENV)/.installed-dev
+test: $(VENV)/.installed-dev browser
 	$(BIN)/python -m pytest
 
 bench: $(VENV)/.installed-dev
