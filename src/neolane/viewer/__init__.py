@@ -8,9 +8,19 @@ changes with their reason).
 - ``neolane view TRAJ.csv|.parquet --out run.html`` (``command``): from written files.
 - ``browser``: headless Chromium for the tests, the screenshot (``python -m
   neolane.viewer.screenshot``) and the load-time benchmark.
+
+Importing the package is cheap (``neolane --help`` registers ``view`` through
+``command``): the names below load on first use.
 """
 
-from neolane.viewer.meta import RoadMeta
-from neolane.viewer.page import view_recording, write_viewer
+_LAZY = {"RoadMeta": "neolane.viewer.meta", "view_recording": "neolane.viewer.page",
+         "write_viewer": "neolane.viewer.page"}
+__all__ = list(_LAZY)
 
-__all__ = ["RoadMeta", "view_recording", "write_viewer"]
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'neolane.viewer' has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(_LAZY[name]), name)
