@@ -202,3 +202,35 @@ def test_bad_lane_change_reason_names_the_column():
         encode_lane_changes({"time": np.array([1.0]), "id": np.array([1]),
                              "from": np.array([0]), "to": np.array([1]),
                              "pos": np.array([3.0]), "reason": np.array(["bored"], dtype=object)})
+
+
+def test_parquet_page_equals_the_page_of_the_recording(tmp_path, capsys):
+    """Parquet keeps full precision, so `view` of a run's .parquet gives exactly the data
+    of `run --view` from the recording in memory (lane changes from the .parquet log)."""
+    traj, direct, viewed = tmp_path / "m.parquet", tmp_path / "d.html", tmp_path / "v.html"
+    assert main(["run", "mandatory", "--horizon", "60", "--seeds", "1",
+                 "--trajectories", str(traj), "--view", str(direct)]) == 0
+    assert main(["view", str(traj), "--out", str(viewed)]) == 0
+    capsys.readouterr()
+    a, b = page_data(direct), page_data(viewed)
+    assert a["fcd"] == b["fcd"] and a["lane_changes"] == b["lane_changes"]
+    assert len(a["lane_changes"]["time"]) > 0
+
+
+def test_bare_csv_geometry_is_inferred_from_its_rows(tmp_path, capsys):
+    """Without the configuration beside it, `view` infers the mandatory scenario's road
+    from the rows: 3 lanes, 2000 m, the off-ramp at 1900 m, the slow incident vehicle in
+    lane 0 from 100 m; without the lane-change log the page has none."""
+    traj, page = tmp_path / "m.csv", tmp_path / "m.html"
+    assert main(["run", "mandatory", *RUN, "--trajectories", str(traj)]) == 0
+    (tmp_path / "m.csv.config.toml").unlink()
+    (tmp_path / "m_lanechanges.csv").unlink()
+    assert main(["view", str(traj), "--out", str(page)]) == 0
+    assert "road geometry: inferred from the trajectories" in capsys.readouterr().out
+    data = page_data(page)
+    meta = data["meta"]
+    assert (meta["n_lanes"], meta["length"], meta["ramp_pos"]) == (3, 2000.0, 1900.0)
+    assert (meta["incident_kind"], meta["incident_lane"], meta["incident_pos"]) == \
+        ("slow", 0, 100.0)
+    assert meta["title"] == "m.csv" and not data["has_lane_changes"]
+    assert data["lane_changes"]["time"] == []

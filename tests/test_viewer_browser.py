@@ -242,3 +242,14 @@ def test_play_advances_simulated_time_at_the_chosen_rate(viewer):
     assert 10.0 < t <= 10.0 + 10 * wall + 1e-9
     viewer.wait_for_timeout(200)
     assert call(viewer, "time()") == t and not call(viewer, "playing()")
+
+
+def test_arrow_keys_step_one_record(viewer):
+    """From 10.5 s, right goes to the next record (11 s), left twice from there to 9 s."""
+    call(viewer, "seek(a[0])", 10.5)
+    viewer.evaluate("document.activeElement && document.activeElement.blur()")
+    viewer.keyboard.press("ArrowRight")
+    assert call(viewer, "time()") == 11.0
+    viewer.keyboard.press("ArrowLeft")
+    viewer.keyboard.press("ArrowLeft")
+    assert call(viewer, "time()") == 9.0

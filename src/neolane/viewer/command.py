@@ -18,12 +18,13 @@ def add_parser(sub) -> None:
                     "animates recorded trajectories (neolane run --trajectories) from above: "
                     "lanes, the incident vehicle, the off-ramp, vehicles by class or speed, "
                     "lane changes with their reason (read from TRAJ_lanechanges.csv beside "
-                    "the trajectories). The road geometry is read from --config, else from "
-                    "TRAJ.config.toml beside the trajectories, else inferred from the rows.")
+                    "the trajectories). The road geometry is read from --config, else from the "
+                    "resolved configuration neolane run writes beside the trajectories "
+                    "(m.csv.config.toml for m.csv), else inferred from the rows.")
     p.add_argument("trajectories", metavar="TRAJ", help="TRAJ.csv or TRAJ.parquet")
     p.add_argument("--out", required=True, metavar="FILE.html", help="the page to write")
     p.add_argument("--config", metavar="FILE.toml", default=None,
-                   help="the run's configuration (default: TRAJ.config.toml if it exists)")
+                   help="the run's configuration (default: the one beside TRAJ, if any)")
     p.add_argument("--title", default="", help="title of the page (default: from the "
                    "configuration, else the file name)")
 

@@ -390,7 +390,8 @@
     };
     over.addEventListener("mousedown", (e) => { centreAt(e); over.onmousemove = (m) => m.buttons && centreAt(m); });
     window.addEventListener("keydown", (e) => {
-      if (e.target.tagName === "INPUT" && e.target.type !== "range") return;
+      const tag = e.target.tagName;  // typing, menus and buttons keep their own keys
+      if ((tag === "INPUT" && e.target.type !== "range") || tag === "SELECT" || tag === "BUTTON") return;
       const k = frameIndex(state.t);
       if (e.key === " ") { e.preventDefault(); state.playing ? pause() : play(); }
       else if (e.key === "ArrowRight") { e.preventDefault(); seek(F.times[Math.min(F.times.length - 1, k + 1)]); }
