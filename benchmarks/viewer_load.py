@@ -43,7 +43,8 @@ def main() -> None:
                 frame_ms = page.evaluate(
                     """(n) => { const v = window.neolaneViewer, ts = v.times();
                     const t0 = performance.now();
-                    for (let i = 0; i < n; i++) v.seek(ts[0] + Math.random() * (ts[ts.length - 1] - ts[0]));
+                    const span = ts[ts.length - 1] - ts[0];
+                    for (let i = 0; i < n; i++) v.seek(ts[0] + Math.random() * span);
                     return (performance.now() - t0) / n; }""", SEEKS)
                 about = page.locator("#about").inner_text()
         rows = sum(1 for _ in open(traj)) - 1

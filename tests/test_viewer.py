@@ -234,3 +234,15 @@ def test_bare_csv_geometry_is_inferred_from_its_rows(tmp_path, capsys):
         ("slow", 0, 100.0)
     assert meta["title"] == "m.csv" and not data["has_lane_changes"]
     assert data["lane_changes"]["time"] == []
+
+
+def test_run_view_alone_writes_the_page_and_its_configuration_only(tmp_path, capsys):
+    """`--view` needs no --trajectories: the recording stays in memory; the page's frames
+    are the run's records, every 1 s from 0 to the 30 s horizon."""
+    page = tmp_path / "out" / "p.html"
+    assert main(["run", "discretionary", "--horizon", "30", "--seeds", "2",
+                 "--view", str(page)]) == 0
+    assert f"wrote {page} (configuration: {page}.config.toml)" in capsys.readouterr().out
+    assert sorted(p.name for p in page.parent.iterdir()) == ["p.html", "p.html.config.toml"]
+    times = unpack(page_data(page)["fcd"]["times"], "<f8")
+    np.testing.assert_array_equal(times, np.arange(31.0))

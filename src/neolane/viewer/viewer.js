@@ -265,7 +265,10 @@
   function legend() {
     const el = $("legend");
     el.textContent = "";
-    const item = (html) => { const s = document.createElement("span"); s.innerHTML = html; el.appendChild(s); return s; };
+    const item = (html) => {
+      const s = document.createElement("span");
+      s.innerHTML = html; el.appendChild(s); return s;
+    };
     if (state.colourBy === "class") {
       for (const [k, label] of [["human", "human"], ["cav", "CAV"], ["routed", "routed to the off-ramp"],
                                 ["incident", "incident vehicle"]]) {
@@ -309,7 +312,8 @@
                    `speed ${v.speed.toFixed(2)} m/s (${(v.speed * 3.6).toFixed(1)} km/h)`];
     for (const i of state.changes) {
       if (LC.id[i] === v.id) {
-        lines.push(`changed lane ${LC.from[i]} \u2192 ${LC.to[i]} at ${LC.time[i].toFixed(2)} s (${REASONS[LC.reason[i]]})`);
+        lines.push(`changed lane ${LC.from[i]} \u2192 ${LC.to[i]} at ${LC.time[i].toFixed(2)} s ` +
+                   `(${REASONS[LC.reason[i]]})`);
       }
     }
     return lines.join("\n");
@@ -395,7 +399,9 @@
       const k = frameIndex(state.t);
       if (e.key === " ") { e.preventDefault(); state.playing ? pause() : play(); }
       else if (e.key === "ArrowRight") { e.preventDefault(); seek(F.times[Math.min(F.times.length - 1, k + 1)]); }
-      else if (e.key === "ArrowLeft") { e.preventDefault(); seek(F.times[F.times[k] < state.t ? k : Math.max(0, k - 1)]); }
+      else if (e.key === "ArrowLeft") {
+        e.preventDefault(); seek(F.times[F.times[k] < state.t ? k : Math.max(0, k - 1)]);
+      }
     });
     window.addEventListener("resize", () => { resize(); render(); });
   }
@@ -424,7 +430,10 @@
     setView: (x0, x1) => setView(x0, x1),
     view: () => ({ x0: state.x0, x1: state.x1 }),
     setColourBy: (mode) => { $("colour-by").value = mode; state.colourBy = mode; legend(); render(); },
-    setReasons: (shown) => { REASONS.forEach((r, k) => { state.reasons[k] = shown.includes(r); }); legend(); render(); },
+    setReasons: (shown) => {
+      REASONS.forEach((r, k) => { state.reasons[k] = shown.includes(r); });
+      legend(); render();
+    },
     toScreen: (pos, laneY) => ({ x: xs(pos), y: ys(laneY) }),
     play, pause,
     playing: () => state.playing,
