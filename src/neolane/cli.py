@@ -26,7 +26,8 @@ from neolane.settings.schema import is_multiple
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-OUTPUT_SUFFIXES = {"trajectories": (".csv", ".parquet"), "plot": (".png", ".svg", ".pdf"),
+OUTPUT_SUFFIXES = {"trajectories": (".csv", ".parquet", ".xml"),
+                   "plot": (".png", ".svg", ".pdf"),
                    "detectors": (".csv", ".parquet"), "heatmap": (".png", ".svg", ".pdf"),
                    "fd": (".png", ".svg", ".pdf")}
 MAX_RECORDING_BYTES = 2 * 2 ** 30
@@ -376,7 +377,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if opts.trajectories:
             from neolane.io import write_recording
 
-            written += write_recording(opts.trajectories, rec)
+            written += write_recording(opts.trajectories, rec, spec)
         if opts.plot:
             from neolane.plots import time_space
 

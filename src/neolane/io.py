@@ -1,4 +1,6 @@
-"""Writing trajectories (SUMO FCD-like columns) and lane-change logs to CSV or Parquet."""
+"""Writing trajectories (SUMO FCD-like columns) and lane-change logs to CSV, Parquet or
+SUMO's own XML formats (FCD export and lane-change output, read by sumolib and SUMO's
+tools)."""
 
 from __future__ import annotations
 
@@ -6,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
+from neolane.backends.sumo_network import LANE_WIDTH, main_edges
 from neolane.engine import Recording
 from neolane.errors import OutputError
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, REASONS
-from neolane.settings import ParamError
+from neolane.settings import ParamError, RunSpec
 
 CLASS_LABELS = ("human", "cav", "incident")
 ROUTE_LABELS = ("main", "ramp", "failed")
@@ -58,6 +61,11 @@ def _write_parquet(path: Path, table: dict) -> None:
     pq.write_table(pa.table(arrays), path)
 
 
+TABLE_SUFFIXES = (".csv", ".parquet")
+TRAJECTORY_SUFFIXES = (*TABLE_SUFFIXES, ".xml")
+"""What ``--trajectories`` writes: CSV, Parquet, or SUMO XML (FCD and lane-change output)."""
+
+
 def write_table(path: str | Path, table: dict) -> None:
     """Write a column dict to ``path``; the format follows the suffix (.csv or .parquet)."""
     path = Path(path)
@@ -69,20 +77,94 @@ def write_table(path: str | Path, table: dict) -> None:
         raise ParamError(f"trajectories: file must end in .csv or .parquet, got {path.name!r}")
 
 
+# -- SUMO XML ---------------------------------------------------------------------------------
+
+def sumo_lanes(spec: RunSpec, lane: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """SUMO lane ids (``<edge>_<index>``, the edges of the SUMO backend's network,
+    backends.sumo_network) and positions on that edge [m] of neolane lanes and positions."""
+    edges = main_edges(spec)
+    starts = np.array([x for _, x in edges])
+    which = np.searchsorted(starts, pos, side="right") - 1
+    names = np.asarray([e for e, _ in edges], dtype=object)[np.maximum(which, 0)]
+    return names + "_" + np.asarray(lane).astype(str).astype(object), pos - starts[np.maximum(which, 0)]
+
+
+def lane_y(spec: RunSpec, lane: np.ndarray) -> np.ndarray:
+    """y [m] of lane centres in the SUMO network: the road runs along x with its left edge
+    at y = 0 and lanes of LANE_WIDTH spread to the right (lane 0, the rightmost, lowest)."""
+    return -(spec.road.n_lanes - np.asarray(lane) - 0.5) * LANE_WIDTH
+
+
+def _xml_lines(path: Path, head: str, tail: str, lines) -> None:
+    with open(path, "w", encoding="utf-8") as f:
+        f.write('<?xml version="1.0" encoding="UTF-8"?>\n' + head + "\n")
+        for start in range(0, len(lines), CSV_CHUNK):
+            f.write("".join(lines[start:start + CSV_CHUNK]))
+        f.write(tail + "\n")
+
+
+def write_fcd_xml(path: str | Path, table: dict, spec: RunSpec) -> None:
+    """Trajectories (an :func:`fcd_table`) as SUMO FCD export: ``<timestep time>`` elements
+    of ``<vehicle id x y angle type speed pos lane acceleration/>`` (SUMO's attribute
+    names; type is the class, as the SUMO backend names its vehicle types; x = neolane's
+    pos along the straight road, angle 90 = heading along +x). Rows are grouped by time
+    (stable: the given order within a timestep)."""
+    table = {k: v[np.argsort(table["time"], kind="stable")] for k, v in table.items()}
+    lane_ids, edge_pos = sumo_lanes(spec, table["lane"], table["pos"])
+    y = lane_y(spec, table["lane"])
+    t = table["time"]
+    lines = []
+    for i in range(len(t)):
+        if i == 0 or t[i] != t[i - 1]:
+            if i:
+                lines.append("    </timestep>\n")
+            lines.append(f'    <timestep time="{t[i]:.3f}">\n')
+        lines.append(f'        <vehicle id="{table["id"][i]}" x="{table["pos"][i]:.3f}" '
+                     f'y="{y[i]:.3f}" angle="90.00" type="{table["class"][i]}" '
+                     f'speed="{table["speed"][i]:.3f}" pos="{edge_pos[i]:.3f}" '
+                     f'lane="{lane_ids[i]}" acceleration="{table["accel"][i]:.3f}"/>\n')
+    if len(t):
+        lines.append("    </timestep>\n")
+    _xml_lines(Path(path), '<fcd-export xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
+               'xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/fcd_file.xsd">',
+               "</fcd-export>", lines)
+
+
+def write_lane_changes_xml(path: str | Path, table: dict, spec: RunSpec) -> None:
+    """A lane-change log (a :func:`lane_change_table`) as SUMO lane-change output:
+    ``<change id time from to dir pos reason/>`` (from/to as SUMO lane ids, dir +1 to the
+    left, pos on the edge [m]; reason is neolane's: speed, mandatory or downstream)."""
+    src, edge_pos = sumo_lanes(spec, table["from"], table["pos"])
+    dst, _ = sumo_lanes(spec, table["to"], table["pos"])
+    lines = [f'    <change id="{table["id"][i]}" time="{table["time"][i]:.3f}" '
+             f'from="{src[i]}" to="{dst[i]}" dir="{int(table["to"][i] - table["from"][i])}" '
+             f'pos="{edge_pos[i]:.3f}" reason="{table["reason"][i]}"/>\n'
+             for i in range(len(table["time"]))]
+    _xml_lines(Path(path), '<lanechanges xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
+               'xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/lanechanges_file.xsd">',
+               "</lanechanges>", lines)
+
+
 def lane_change_path(path: str | Path) -> Path:
     """FILE.csv -> FILE_lanechanges.csv (same suffix)."""
     path = Path(path)
     return path.with_name(f"{path.stem}_lanechanges{path.suffix}")
 
 
-def write_recording(path: str | Path, rec: Recording) -> list[Path]:
-    """Write trajectories to ``path`` and the lane changes beside it; the paths written."""
+def write_recording(path: str | Path, rec: Recording, spec: RunSpec) -> list[Path]:
+    """Write trajectories to ``path`` and the lane changes beside it (.csv, .parquet, or
+    .xml: SUMO's FCD and lane-change output on the network of ``spec``'s road); the
+    paths written."""
     path = Path(path)
     lc_path = lane_change_path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_table(path, fcd_table(rec))
-        write_table(lc_path, lane_change_table(rec))
+        if path.suffix == ".xml":
+            write_fcd_xml(path, fcd_table(rec), spec)
+            write_lane_changes_xml(lc_path, lane_change_table(rec), spec)
+        else:
+            write_table(path, fcd_table(rec))
+            write_table(lc_path, lane_change_table(rec))
     except OSError as e:
         raise OutputError(f"trajectories: cannot write {path}: {e.strerror or e}") from None
     return [path, lc_path]

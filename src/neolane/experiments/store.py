@@ -250,9 +250,38 @@ class Store:
         """Write the rows (all, or those whose key is in ``keys``) to ``out`` (.csv or
         .parquet, by DuckDB's own writers), through a temporary file in the same folder:
         an existing ``out`` is replaced only by a complete export."""
+        with self._connect(read_only=True) as con, _wanted(con, keys) as where:
+            return self._copy(con, f"SELECT * FROM runs{where} ORDER BY key", Path(out))
+
+    def select(self, sql: str, params=()) -> tuple[list[str], list[tuple]]:
+        """Column names and rows of one SQL query of this module's callers (read-only)."""
+        with self._connect(read_only=True) as con:
+            cur = self._run(con, sql, params)
+            return [d[0] for d in cur.description], cur.fetchall()
+
+    def query(self, sql: str, out: str | Path | None = None):
+        """A user's SQL (one SELECT over the table ``runs``) on a read-only connection:
+        (column names, rows), or, with ``out``, its result written to ``out`` (.csv or
+        .parquet, as :meth:`export`) and ``out`` returned. ParamError naming DuckDB's
+        message when the SQL is not one SELECT or does not run."""
         import duckdb
 
-        out = Path(out)
+        select = user_select(sql)
+        with self._connect(read_only=True) as con:
+            try:
+                if out is not None:
+                    return self._copy(con, select, Path(out))
+                cur = con.execute(select)
+                return [d[0] for d in cur.description], cur.fetchall()
+            except duckdb.InterruptException:
+                raise
+            except duckdb.Error as e:
+                raise ParamError(f"query: {one_line(e)}") from None
+
+    def _copy(self, con, select: str, out: Path) -> Path:
+        """COPY a SELECT to ``out`` through a temporary file beside it."""
+        import duckdb
+
         check_export_path(out, self.path)
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
@@ -263,18 +292,17 @@ class Store:
         fmt = "(HEADER, DELIMITER ',')" if out.suffix == ".csv" else "(FORMAT PARQUET)"
         path = str(tmp).replace("'", "''")
         try:
-            with self._connect(read_only=True) as con, _wanted(con, keys) as where:
-                try:
-                    con.execute(f"COPY (SELECT * FROM runs{where} ORDER BY key) TO '{path}' {fmt}")
-                except duckdb.InterruptException:
-                    raise
-                except duckdb.IOException as e:
-                    if str(tmp) in str(e) or tmp.name in str(e):
-                        raise OutputError(f"export: cannot write {out}: {one_line(e)}") from None
-                    raise StoreError(f"store: cannot read {self.path}: {one_line(e)}") from None
-                except duckdb.Error as e:
-                    raise StoreError(f"store: cannot read {self.path} (damaged?): "
-                                     f"{one_line(e)}") from None
+            try:
+                con.execute(f"COPY ({select}) TO '{path}' {fmt}")
+            except duckdb.InterruptException:
+                raise
+            except duckdb.IOException as e:
+                if str(tmp) in str(e) or tmp.name in str(e):
+                    raise OutputError(f"export: cannot write {out}: {one_line(e)}") from None
+                raise StoreError(f"store: cannot read {self.path}: {one_line(e)}") from None
+            except duckdb.Error as e:
+                raise StoreError(f"store: cannot read {self.path} (damaged?): "
+                                 f"{one_line(e)}") from None
             os.replace(tmp, out)
         except OSError as e:
             raise OutputError(f"export: cannot write {out}: {e.strerror}") from None
@@ -317,6 +345,24 @@ def _wanted(con, keys):
         yield " WHERE key IN (SELECT key FROM wanted)"
     finally:
         con.unregister("wanted")
+
+
+def user_select(sql: str) -> str:
+    """``sql`` without its final semicolon when it is exactly one SELECT statement (also
+    WITH, DESCRIBE, SHOW); ParamError otherwise (nothing that writes, attaches or sets
+    reaches the store's connection)."""
+    import duckdb
+
+    try:
+        statements = duckdb.extract_statements(sql)
+    except duckdb.Error as e:
+        raise ParamError(f"query: {one_line(e)}") from None
+    if len(statements) != 1 or statements[0].type != duckdb.StatementType.SELECT:
+        raise ParamError(f"query: must be one SELECT statement over the table runs, got "
+                         f"{len(statements)} statement(s)"
+                         + (f" of type {statements[0].type.name}" if len(statements) == 1
+                            else ""))
+    return statements[0].query.strip().rstrip(";").strip()
 
 
 def check_export_path(out: Path, store: Path | None = None) -> None:

@@ -41,8 +41,8 @@ class RunOptions(Section):
     seed: int = setting(0, "", "first seed", range=f"[0, {MAX_SEED - MAX_SEEDS}]")
     trajectories: str | None = setting(
         None, "", "write the first seed's trajectories to FILE (.csv or .parquet; FCD columns "
-        "time,id,lane,pos,speed,accel,class,route) and its lane changes to "
-        "FILE_lanechanges.csv", type=str)
+        "time,id,lane,pos,speed,accel,class,route; or .xml: SUMO FCD XML) and its lane "
+        "changes to FILE_lanechanges.csv (.parquet, .xml: SUMO lane-change output)", type=str)
     record_every: float = setting(1.0, "s", "trajectory sampling period (a multiple of dt)",
                                   range="(0, 1e6]")
     plot: str | None = setting(None, "", "draw the first seed's time-space diagram to FILE "

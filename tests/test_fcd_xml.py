@@ -1,0 +1,80 @@
+"""SUMO-compatible trajectories (issue 14, item 6): ``--trajectories FILE.xml`` writes SUMO
+FCD XML and lane-change output that sumolib parses, with the rows of the CSV and the
+lanes and coordinates of the SUMO backend's own network."""
+
+import csv
+
+import pytest
+
+from helpers import small_spec
+from neolane import engine
+from neolane.io import write_recording
+
+sumolib = pytest.importorskip("sumolib")
+
+SPEC = small_spec(length=600.0, ramp_pos=500.0, routed_share=0.3, kind="none", horizon=60.0,
+                  inflow=1500.0)
+"""A road with an off-ramp (two main edges in SUMO) and lane changes to reach it."""
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    rec = engine.simulate_recorded(SPEC, 3, record_every=10)
+    out = tmp_path_factory.mktemp("fcd")
+    write_recording(out / "t.csv", rec, SPEC)
+    write_recording(out / "t.xml", rec, SPEC)
+    return out
+
+
+def _csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_fcd_xml_parsed_by_sumolib_equals_the_csv_rows(written):
+    rows = _csv(written / "t.csv")
+    parsed = list(sumolib.xml.parse_fast_nested(
+        str(written / "t.xml"), "timestep", ["time"], "vehicle",
+        ["id", "x", "y", "type", "speed", "pos", "lane", "acceleration"]))
+    assert len(parsed) == len(rows) > 100
+    edges = {"main": 0.0, "main2": 500.0}
+    for (step, veh), row in zip(parsed, rows):
+        assert (step.time, veh.id, veh.x, veh.speed, veh.type, veh.acceleration) == (
+            row["time"], row["id"], row["pos"], row["speed"], row["class"], row["accel"])
+        edge, _, index = veh.lane.rpartition("_")
+        assert index == row["lane"]
+        # the edge holding x: main before the diverge at 500 m, main2 after it
+        assert edge == ("main" if float(row["pos"]) < 500.0 else "main2")
+        assert float(veh.pos) + edges[edge] == pytest.approx(float(row["pos"]), abs=1e-3)
+    assert {veh.lane for _, veh in parsed} >= {"main_0", "main_1", "main_2", "main2_0"}
+
+
+def test_lane_changes_xml_parsed_by_sumolib_equals_the_csv_rows(written):
+    rows = _csv(written / "t_lanechanges.csv")
+    parsed = list(sumolib.xml.parse_fast(str(written / "t_lanechanges.xml"), "change",
+                                         ["id", "time", "from", "to", "dir", "pos", "reason"]))
+    assert len(parsed) == len(rows) > 0
+    for ch, row in zip(parsed, rows):
+        assert (ch.id, ch.time, ch.reason) == (row["id"], row["time"], row["reason"])
+        assert ch[2].rpartition("_")[2] == row["from"] and ch.to.rpartition("_")[2] == row["to"]
+        assert int(ch.dir) == int(row["to"]) - int(row["from"]) in (-1, 1)
+
+
+def test_coordinates_lie_on_the_lanes_of_the_sumo_backends_network(written):
+    from neolane.backends.sumo_network import build_network
+    from neolane.settings import ParamError
+
+    try:
+        net = sumolib.net.readNet(str(build_network(SPEC)))
+    except ParamError as e:
+        pytest.skip(str(e))
+    for step, veh in sumolib.xml.parse_fast_nested(
+            str(written / "t.xml"), "timestep", ["time"], "vehicle", ["x", "y", "pos", "lane"]):
+        lane = net.getLane(veh.lane)
+        (_, y0), (_, y1) = lane.getShape()
+        assert y0 == y1 == pytest.approx(float(veh.y), abs=1e-3)  # on the lane's centre line
+        # on the lane's edge, between its junctions, at its lane position
+        x0 = lane.getEdge().getFromNode().getCoord()[0]
+        x1 = lane.getEdge().getToNode().getCoord()[0]
+        assert x0 - 1e-3 <= float(veh.x) <= x1 + 1e-3
+        assert float(veh.pos) == pytest.approx(float(veh.x) - x0, abs=2e-3)
