@@ -1,4 +1,4 @@
-"""Command line: ``neolane run | reproduce | sweep | results``.
+"""Command line: ``neolane run | reproduce | sweep | results | replay``.
 
 Bad input (unknown scenario or field, a value out of range, an output that cannot be
 written, a file that is not a neolane store) prints one line naming the problem and exits
@@ -155,6 +155,64 @@ def _add_experiment_parsers(sub) -> None:
                                     "it); any other file is refused and left unchanged.")
     e.add_argument("store", metavar="STORE.duckdb")
     e.add_argument("--out", required=True, metavar="FILE", help="FILE.csv or FILE.parquet")
+    _add_results_parsers(rsub)
+
+
+def _add_results_parsers(rsub) -> None:
+    """``results summary | query | plot`` (neolane.experiments.results)."""
+    read_only = " The store is opened read-only."
+    e = rsub.add_parser("summary", help="what a store holds: groups, points, runs, seeds",
+                        description="Print the groups (scenario, incident, preset) of a store, "
+                                    "their points with the settings that tell them apart, runs "
+                                    "and seeds per point, missing runs (seeds other points of "
+                                    "the group have), versions and engines." + read_only)
+    e.add_argument("store", metavar="STORE.duckdb")
+    e = rsub.add_parser("query", help="DuckDB SQL over the table runs",
+                        description="Run one SELECT over the table runs (one row per run, one "
+                                    "column per setting and metric; DESCRIBE runs lists them) "
+                                    "and print it as a table or write it to CSV/Parquet."
+                                    + read_only)
+    e.add_argument("store", metavar="STORE.duckdb")
+    e.add_argument("sql", metavar="SQL", help='e.g. "SELECT model, avg(avg_speed_all) FROM '
+                   'runs GROUP BY model"')
+    e.add_argument("--out", default=None, metavar="FILE", help="write FILE.csv or FILE.parquet")
+    e = rsub.add_parser("plot", help="mean and 95%% interval of a column per group",
+                        description="Plot the mean and 95%% t-interval over runs of a column "
+                                    "(--y) against another (--x), one line per value of --by."
+                                    + read_only)
+    e.add_argument("store", metavar="STORE.duckdb")
+    e.add_argument("--x", required=True, help="x column, e.g. inflow")
+    e.add_argument("--y", required=True, help="numeric y column, e.g. avg_speed_all")
+    e.add_argument("--by", default=None, help="group column, e.g. model")
+    e.add_argument("--where", default=None, metavar="SQL", help='only runs where this SQL '
+                   'condition holds, e.g. "penetration = 0.5"')
+    e.add_argument("--out", default=None, metavar="FILE",
+                   help="FILE.png, .svg or .pdf (default: Y_over_X[_by_BY].png)")
+
+
+def _add_replay_parser(sub) -> None:
+    p = sub.add_parser(
+        "replay", help="simulate a stored run again, check it bit for bit, write its outputs",
+        description="Rebuild a stored run from its row (one column per setting), simulate it "
+                    "again and check that every metric equals the stored one bit for bit "
+                    "(exit code 1 with the differences if not); then write its trajectories, "
+                    "lane changes, time-space diagram and run.config.toml into --out. The "
+                    "store is opened read-only.")
+    p.add_argument("store", metavar="STORE.duckdb")
+    p.add_argument("key", nargs="?", default=None,
+                   help="the run's key (or a unique prefix of at least 6 characters)")
+    p.add_argument("--config", default=None, metavar="FILE.toml",
+                   help="name the run by its settings instead (e.g. a replay's "
+                        "run.config.toml); its seed option is the seed unless --seed is given")
+    p.add_argument("--seed", type=int, default=None,
+                   help="with KEY: the run of the same point with this seed; with --config: "
+                        "the seed")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (default: replay_KEY, the key's first 12 characters)")
+    p.add_argument("--record-every", type=float, default=1.0, metavar="S",
+                   help="trajectory sampling period [s] (a multiple of dt; default: 1)")
+    p.add_argument("--format", default="csv", choices=("csv", "parquet", "xml"),
+                   help="trajectory file format (xml: SUMO FCD XML; default: csv)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -165,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_run_parser(sub)
     _add_experiment_parsers(sub)
+    _add_replay_parser(sub)
     return parser
 
 
@@ -522,9 +581,14 @@ def cmd_presets(args: argparse.Namespace) -> int:
 
 
 def cmd_results(args: argparse.Namespace) -> int:
-    """``neolane results export STORE --out FILE``."""
+    """``neolane results export STORE --out FILE``; summary, query and plot in
+    neolane.experiments.results."""
     from neolane.experiments.store import Store, check_export_path
 
+    if args.action != "export":
+        from neolane.experiments.results import command
+
+        return command(args)
     out = Path(args.out)
     store = Store(args.store, create=False)
     check_export_path(out, store.path)
@@ -532,6 +596,13 @@ def cmd_results(args: argparse.Namespace) -> int:
     path = store.export(out)
     print(f"wrote {store.count()} runs to {path}")
     return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``neolane replay STORE KEY``: neolane.experiments.replay."""
+    from neolane.experiments.replay import command
+
+    return command(args, __version__, MAX_RECORDING_BYTES)
 
 
 def _closed_stdout() -> None:
@@ -546,7 +617,7 @@ def _closed_stdout() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``neolane`` console script."""
     commands = {"run": cmd_run, "reproduce": cmd_reproduce, "sweep": cmd_sweep,
-                "results": cmd_results, "presets": cmd_presets}
+                "results": cmd_results, "presets": cmd_presets, "replay": cmd_replay}
     warnings.formatwarning = lambda message, *_, **__: f"neolane: warning: {message}\n"
     try:
         args = build_parser().parse_args(argv)
