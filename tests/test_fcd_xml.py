@@ -78,3 +78,14 @@ def test_coordinates_lie_on_the_lanes_of_the_sumo_backends_network(written):
         x1 = lane.getEdge().getToNode().getCoord()[0]
         assert x0 - 1e-3 <= float(veh.x) <= x1 + 1e-3
         assert float(veh.pos) == pytest.approx(float(veh.x) - x0, abs=2e-3)
+
+
+def test_run_writes_fcd_xml_with_trajectories_xml(tmp_path, capsys):
+    from neolane.cli import main
+
+    out = tmp_path / "m.xml"
+    assert main(["run", "mandatory", "--seeds", "1", "--horizon", "20", "--trajectories",
+                 str(out)]) == 0
+    steps = list(sumolib.xml.parse_fast(str(out), "timestep", ["time"]))
+    assert [float(s.time) for s in steps] == [float(t) for t in range(21)]  # every 1 s
+    assert (tmp_path / "m_lanechanges.xml").exists() and (tmp_path / "m.xml.config.toml").exists()

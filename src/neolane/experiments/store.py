@@ -9,7 +9,8 @@ Safety of what the user has:
 - Only a neolane store is ever opened: a file that is not a DuckDB database (by its header,
   read before DuckDB sees the file: a CSV, an SQLite or Parquet file), a DuckDB database
   without the ``runs`` table, or one whose ``runs`` table has other columns is refused
-  with :class:`NotAStore` and left byte-identical. Reading opens the file read-only.
+  with :class:`NotAStore` and left byte-identical. Reading opens the file read-only;
+  a user's SQL (``neolane results query``) runs only as one SELECT statement.
 - A new store is created under a temporary name and renamed when its table exists, so a
   store path never holds a half-created database.
 - DuckDB's extension auto-install and auto-load are off (no network access, no extension
