@@ -84,9 +84,10 @@ def sumo_lanes(spec: RunSpec, lane: np.ndarray, pos: np.ndarray) -> tuple[np.nda
     backends.sumo_network) and positions on that edge [m] of neolane lanes and positions."""
     edges = main_edges(spec)
     starts = np.array([x for _, x in edges])
-    which = np.searchsorted(starts, pos, side="right") - 1
-    names = np.asarray([e for e, _ in edges], dtype=object)[np.maximum(which, 0)]
-    return names + "_" + np.asarray(lane).astype(str).astype(object), pos - starts[np.maximum(which, 0)]
+    # the edge holding each position (a position before 0 counts on the first edge)
+    which = np.maximum(np.searchsorted(starts, pos, side="right") - 1, 0)
+    names = np.asarray([e for e, _ in edges], dtype=object)[which]
+    return names + "_" + np.asarray(lane).astype(str).astype(object), pos - starts[which]
 
 
 def lane_y(spec: RunSpec, lane: np.ndarray) -> np.ndarray:

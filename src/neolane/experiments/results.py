@@ -29,6 +29,9 @@ PALETTE = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F
            "#000000")
 """Okabe-Ito colours (distinguishable with every common colour-vision deficiency)."""
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+DODGE = (0.01, 0.08)
+"""Horizontal distance between the groups' marks at one x, as a share of the x range
+(numeric x) and of the distance between categories (categorical x)."""
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 NUMERIC = ("DOUBLE", "BIGINT")
 
@@ -144,8 +147,9 @@ def _group(key: tuple, points: list[tuple], cols: list[str], seeds: tuple) -> tu
         free = varied
     shown = [model] + free
     rows, missing = [], 0
-    ordered = sorted(points, key=lambda p: tuple((p[j] is None, cell(p[j]) if isinstance(
-        p[j], str) or p[j] is None else p[j]) for j in shown))
+    # by the shown columns, values of one column sorted as values, NULL last
+    ordered = sorted(points, key=lambda p: tuple((p[j] is None, 0 if p[j] is None else p[j])
+                                                 for j in shown))
     for p in ordered:
         short = n_seeds - p[-3]
         missing += short
@@ -232,13 +236,12 @@ def _draw(stats: dict, x: str, y: str, by: str | None, caption: str, out: Path) 
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xs)
     groups = _order(list(stats))
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    # the groups' marks side by side, not on top of each other
+    step = (max(xs) - min(xs)) * DODGE[0] if numeric else DODGE[1]
     for k, g in enumerate(groups):
         pts = [(xv, *stats[g][xv][:3]) for xv in xs if xv in stats[g]]
-        if numeric:
-            pos = [p[0] for p in pts]
-        else:
-            shift = (k - (len(groups) - 1) / 2) * 0.08
-            pos = [xs.index(p[0]) + shift for p in pts]
+        shift = (k - (len(groups) - 1) / 2) * step
+        pos = [(p[0] if numeric else xs.index(p[0])) + shift for p in pts]
         mean = [p[1] for p in pts]
         low = [p[1] - p[2] if p[2] == p[2] else 0.0 for p in pts]
         high = [p[3] - p[1] if p[3] == p[3] else 0.0 for p in pts]
@@ -252,7 +255,7 @@ def _draw(stats: dict, x: str, y: str, by: str | None, caption: str, out: Path) 
     ax.set_ylabel(axis_label(y))
     ax.grid(alpha=0.3)
     if by is not None:
-        ax.legend(title=by, fontsize=8)
+        ax.legend(title=axis_label(by), fontsize=8)
     ax.set_title(f"{y} over {x}" + (f" by {by}" if by else ""))
     fig.text(0.5, 0.01, "\n".join(textwrap.wrap(caption, 110)), ha="center", va="bottom",
              fontsize=8)
