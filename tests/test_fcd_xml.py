@@ -4,7 +4,10 @@ lanes and coordinates of the SUMO backend's own network."""
 
 import csv
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from helpers import small_spec
 from neolane import engine
@@ -89,3 +92,20 @@ def test_run_writes_fcd_xml_with_trajectories_xml(tmp_path, capsys):
     steps = list(sumolib.xml.parse_fast(str(out), "timestep", ["time"]))
     assert [float(s.time) for s in steps] == [float(t) for t in range(21)]  # every 1 s
     assert (tmp_path / "m_lanechanges.xml").exists() and (tmp_path / "m.xml.config.toml").exists()
+
+
+@settings(max_examples=200, deadline=None)
+@given(length=st.floats(250.0, 5000.0), share=st.floats(0.05, 0.95),
+       pos=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=20))
+def test_sumo_lane_positions_add_up_to_the_road_position(length, share, pos):
+    """On a road with a diverge at ramp_pos: main before it, main2 from it on, and the
+    edge's start plus the position on the edge is the position on the road."""
+    from neolane.io import sumo_lanes
+
+    spec = small_spec(length=length, ramp_pos=share * length, kind="none")
+    x = np.array(pos) * length
+    lanes, on_edge = sumo_lanes(spec, np.zeros(len(x), np.int64), x)
+    second = x >= share * length
+    assert list(lanes) == ["main2_0" if s else "main_0" for s in second]
+    assert np.allclose(on_edge + np.where(second, share * length, 0.0), x)
+    assert np.all(on_edge >= 0.0)

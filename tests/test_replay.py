@@ -7,6 +7,8 @@ import csv
 import duckdb
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from neolane.cli import main
 from neolane.experiments.executor import execute
@@ -106,3 +108,11 @@ def test_same_bits_tells_signed_zeros_apart_and_null_is_nan():
     assert not same_bits(0.0, -0.0) and same_bits(1.5, np.float64(1.5))
     assert not same_bits(1.0, np.nextafter(1.0, 2.0))
     assert len(metric_names()) == 60
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True))
+def test_same_bits_is_equality_of_the_stored_double(x):
+    stored = None if x != x else x  # the store keeps NaN as NULL
+    assert same_bits(stored, x)
+    if x == x and abs(x) != float("inf"):
+        assert not same_bits(stored, float(np.nextafter(x, np.inf)))

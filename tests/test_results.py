@@ -162,3 +162,11 @@ def test_format_rows_aligns_columns():
     text = format_rows(["a", "long name"], [(1.0, None), ("xyz", 0.123456789)])
     assert text.splitlines() == ["a    long name", "---  ---------", "1    NULL",
                                  "xyz  0.123457"]
+
+
+def test_an_empty_store_is_summarised_and_not_plotted(tmp_path, capsys):
+    path = tmp_path / "e.duckdb"
+    Store(path)  # created empty
+    assert summary(Store(path, create=False)).splitlines()[1] == "0 runs in 0 points"
+    assert main(["results", "plot", str(path), "--x", "inflow", "--y", "avg_speed_all"]) == 2
+    assert "plot: no runs in the store" in capsys.readouterr().err
