@@ -177,7 +177,7 @@ def _add_results_parsers(rsub) -> None:
                    'runs GROUP BY model"')
     e.add_argument("--out", default=None, metavar="FILE", help="write FILE.csv or FILE.parquet")
     e = rsub.add_parser("plot", help="mean and 95%% interval of a column per group",
-                        description="Plot the mean and 95%% t-interval over runs of a column "
+                        description="Plot the mean and 95% t-interval over runs of a column "
                                     "(--y) against another (--x), one line per value of --by."
                                     + read_only)
     e.add_argument("store", metavar="STORE.duckdb")
@@ -199,7 +199,7 @@ def _add_replay_parser(sub) -> None:
                     "lane changes, time-space diagram and run.config.toml into --out. The "
                     "store is opened read-only.")
     p.add_argument("store", metavar="STORE.duckdb")
-    p.add_argument("key", nargs="?", default=None,
+    p.add_argument("key", nargs="?", default=None, metavar="KEY",
                    help="the run's key (or a unique prefix of at least 6 characters)")
     p.add_argument("--config", default=None, metavar="FILE.toml",
                    help="name the run by its settings instead (e.g. a replay's "
