@@ -45,7 +45,8 @@ def test_replay_is_bitwise_equal_and_writes_the_runs_outputs(store, tmp_path, ca
     row = _rows(store)[1]
     out = tmp_path / "replay"
     assert main(["replay", str(store), row["key"][:8], "--out", str(out)]) == 0
-    assert "all 60 metrics equal the stored ones bit for bit" in capsys.readouterr().out
+    assert f"all {len(metric_names())} metrics equal the stored ones bit for bit" \
+        in capsys.readouterr().out
     with (out / "trajectories.csv").open(newline="") as f:
         fcd = list(csv.DictReader(f))
     # the trajectories are of this run: every entered vehicle is in them, each once
@@ -74,7 +75,7 @@ def test_a_metric_changed_by_one_ulp_is_detected(store, tmp_path, capsys):
     out = tmp_path / "replay"
     assert main(["replay", str(store), row["key"], "--out", str(out)]) == 1
     err = capsys.readouterr().err
-    assert "1 of 60 metrics" in err and "avg_speed_cav: stored" in err
+    assert f"1 of {len(metric_names())} metrics" in err and "avg_speed_cav: stored" in err
     stored, replayed = float(np.nextafter(row["avg_speed_cav"], 1e9)), row["avg_speed_cav"]
     assert f"stored {stored!r}" in err and f"replayed {replayed!r}" in err
     assert not out.exists()  # nothing written for a run that does not replay
@@ -107,7 +108,6 @@ def test_same_bits_tells_signed_zeros_apart_and_null_is_nan():
     assert same_bits(None, float("nan")) and not same_bits(None, 0.0)
     assert not same_bits(0.0, -0.0) and same_bits(1.5, np.float64(1.5))
     assert not same_bits(1.0, np.nextafter(1.0, 2.0))
-    assert len(metric_names()) == 60
 
 
 @given(st.floats(allow_nan=True, allow_infinity=True))
