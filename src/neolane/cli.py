@@ -1,4 +1,4 @@
-"""Command line: ``neolane run | reproduce | sweep | results``.
+"""Command line: ``neolane run | reproduce | sweep | tune | results``.
 
 Bad input (unknown scenario or field, a value out of range, an output that cannot be
 written, a file that is not a neolane store) prints one line naming the problem and exits
@@ -144,6 +144,18 @@ def _add_experiment_parsers(sub) -> None:
     p.add_argument("config", metavar="CONFIG.toml")
     p.add_argument("--out", default="results", help="output folder (default: results/)")
     _add_execution_options(p)
+    p = sub.add_parser("tune", help="tune settings with an Optuna study from a TOML file",
+                       description="Search the settings of a tune file's [params] for the best "
+                                   "objective (a metric or a weighted sum, mean over paired "
+                                   "seeds) with Optuna (pip install 'neolane[rl]'); the study "
+                                   "is kept in OUT/NAME.db and a rerun continues it. Then the "
+                                   "best settings and the baselines are rerun on held-out "
+                                   "seeds; writes OUT/NAME_best.toml (a --config of neolane "
+                                   "run), plots and tables. docs/tuning.md.")
+    p.add_argument("config", metavar="TUNE.toml")
+    p.add_argument("--out", default="results", help="output folder (default: results/)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="local threads (default: all cores)")
     p = sub.add_parser("results", help="work with a result store")
     rsub = p.add_subparsers(dest="action", required=True, parser_class=_Parser)
     e = rsub.add_parser("export", help="write a store's rows to CSV or Parquet",
@@ -499,6 +511,20 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    """``neolane tune TUNE.toml``: an Optuna study, its held-out evaluation and outputs."""
+    from neolane.experiments.tuning import report, run_tune
+
+    try:
+        outcome = run_tune(args.config, Path(args.out), args.jobs, progress=_progress())
+    except KeyboardInterrupt:
+        print("neolane: interrupted; finished trials are stored, rerun the same command to "
+              "continue", file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    print(report(outcome))
+    return 0
+
+
 def cmd_presets(args: argparse.Namespace) -> int:
     """``neolane presets``: each preset's description and the parameters it sets."""
     for name in PRESETS:
@@ -538,7 +564,7 @@ def _closed_stdout() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``neolane`` console script."""
     commands = {"run": cmd_run, "reproduce": cmd_reproduce, "sweep": cmd_sweep,
-                "results": cmd_results, "presets": cmd_presets}
+                "results": cmd_results, "presets": cmd_presets, "tune": cmd_tune}
     warnings.formatwarning = lambda message, *_, **__: f"neolane: warning: {message}\n"
     try:
         args = build_parser().parse_args(argv)
