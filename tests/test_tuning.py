@@ -264,3 +264,21 @@ def test_example_tune_file_is_valid():
     assert not set(tune.seeds) & set(tune.holdout)
     spec = scenarios.build("discretionary", "stopped", model="neo")
     assert spec.cav.lambda_d == 100.0 and spec.cav.lambda_s == 1.0
+
+
+def test_invalid_combination_fails_its_trial_and_counts(tmp_path):
+    # each value is valid on the base alone, but b_safe = 6 with b_safe_urgent = 4 breaks
+    # lc.b_safe_urgent >= lc.b_safe: that trial fails with the message, the study goes on
+    base = TINY_BASE + '"lc.b_safe_urgent" = 6.0\n'
+    params = ('"lc.b_safe" = { choices = [3.0, 6.0] }\n'
+              '"lc.b_safe_urgent" = { choices = [4.0, 8.0] }')
+    tune = read_tune(write(tmp_path, tune_text('name = "x"\ntrials = 8\nruns = 1', params,
+                                               base=base)))
+    study, ran = tuning.optimise(tune, tmp_path / "x.db")
+    failed = study.get_trials(states=(TrialState.FAIL,))
+    assert ran == 8 == len(tuning.finished(study)) and failed
+    for t in study.get_trials():
+        bad = t.params["lc.b_safe"] > t.params["lc.b_safe_urgent"]
+        assert (t.state == TrialState.FAIL) == bad
+        if bad:
+            assert t.user_attrs["error"].startswith("lc.b_safe_urgent: must be >= lc.b_safe")

@@ -188,71 +188,76 @@ def finished(study) -> list:
             or (t.state == TrialState.FAIL and ERROR_ATTR in t.user_attrs)]
 
 
-def _mark_interrupted(study) -> int:
-    """Mark trials left running by an interrupted session as failed; how many."""
+def _mark_interrupted(study) -> None:
+    """Mark trials left running by an interrupted session (``kill -9``) as failed."""
     from optuna.trial import TrialState
 
-    stale = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
-    for t in stale:
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         study.tell(t.number, state=TrialState.FAIL)
-    return len(stale)
 
 
-def optimise(tune: TuneFile, path: Path, progress: bool = False, on_batch=None):
+def optimise(tune: TuneFile, path: Path, progress: bool = False):
     """Run the study in ``path`` up to ``tune.trials`` finished trials; returns (study,
-    number of trials run now). on_batch: called after each batch (tests)."""
+    number of trials run now)."""
     from tqdm import tqdm
-    from optuna.trial import TrialState
 
     study = open_study(tune, path)
     _mark_interrupted(study)
     done = len(finished(study))
     study.sampler = _sampler(tune, len(study.get_trials(deepcopy=False)))
     dists = {p.name: distribution(p) for p in tune.params}
-    metrics = list(tune.objective.weights)
     ran = 0
     with tqdm(total=tune.trials, initial=min(done, tune.trials), unit="trial",
               desc=f"tuning {tune.name}", disable=not progress) as bar:
         while done < tune.trials:
             asked = [study.ask(dists) for _ in range(min(tune.batch, tune.trials - done))]
-            told = set()
-
-            def fail(trial, why: str) -> None:
-                trial.set_user_attr(ERROR_ATTR, why)
-                study.tell(trial, state=TrialState.FAIL)
-                told.add(trial.number)
-
-            try:
-                valid = []
-                for trial in asked:
-                    try:
-                        valid.append((trial, spec_of(tune.settings(trial.params))[0]))
-                    except ParamError as e:
-                        fail(trial, one_line(e))
-                evals = evaluate([s for _, s in valid], tune.seeds, metrics) if valid else []
-                for (trial, _), ev in zip(valid, evals):
-                    trial.set_user_attr(VALUES_ATTR, {m: ev.values[m].tolist() for m in metrics})
-                    value = ev.objective(tune.objective)
-                    if math.isnan(value):
-                        fail(trial, "objective undefined: a metric has no defined value over "
-                             "the seeds")
-                    else:
-                        study.tell(trial, value)
-                        told.add(trial.number)
-            except BaseException:
-                for trial in asked:  # cut off: failed without an error, not counted
-                    if trial.number not in told:
-                        study.tell(trial, state=TrialState.FAIL)
-                raise
+            _run_batch(study, tune, asked)
             done += len(asked)
             ran += len(asked)
             bar.update(len(asked))
             best = _best(study)
             if best is not None:
                 bar.set_postfix_str(f"best {best.value:.4g} (trial {best.number})")
-            if on_batch is not None:
-                on_batch(study)
     return study, ran
+
+
+def _run_batch(study, tune: TuneFile, asked: list) -> None:
+    """Simulate the asked trials in one engine call and tell each its objective; a trial
+    whose settings or objective are invalid is told failed with its error. When the batch
+    is cut off (Ctrl-C), its trials not yet told are told failed without an error: they do
+    not count, and a rerun replaces them."""
+    from optuna.trial import TrialState
+
+    metrics = list(tune.objective.weights)
+    told = set()
+
+    def tell(trial, value=None, error=None) -> None:
+        if error is not None:
+            trial.set_user_attr(ERROR_ATTR, error)
+        study.tell(trial, value, state=TrialState.FAIL if value is None else None)
+        told.add(trial.number)
+
+    try:
+        valid = []
+        for trial in asked:
+            try:
+                valid.append((trial, spec_of(tune.settings(trial.params))[0]))
+            except ParamError as e:
+                tell(trial, error=one_line(e))
+        evals = evaluate([s for _, s in valid], tune.seeds, metrics) if valid else []
+        for (trial, _), ev in zip(valid, evals):
+            trial.set_user_attr(VALUES_ATTR, {m: ev.values[m].tolist() for m in metrics})
+            value = ev.objective(tune.objective)
+            if math.isnan(value):
+                tell(trial, error="objective undefined: a metric has no defined value over "
+                     "the seeds")
+            else:
+                tell(trial, value)
+    except BaseException:
+        for trial in asked:
+            if trial.number not in told:
+                study.tell(trial, state=TrialState.FAIL)
+        raise
 
 
 def _best(study):
