@@ -157,8 +157,9 @@ def test_known_optimum_free_flow_speed_is_v0(tmp_path, direction, optimum):
     # no incident, light traffic, no noise: vehicles enter at v0 and never exceed it (the
     # IDM's free-road term is <= 0 at v0), and far leaders brake them little: the average
     # speed is in [0.98 v0, v0], so the best trial is the largest (smallest) v0
-    text = tune_text('name = "v0"\ntrials = 8\nruns = 2', "\"idm.v0\" = { choices = [12.0, 16.0, 20.0] }",
-                     base=FREE_FLOW, objective=f'metric = "avg_speed_all"\ndirection = "{direction}"')
+    text = tune_text('name = "v0"\ntrials = 8\nruns = 2',
+                     '"idm.v0" = { choices = [12.0, 16.0, 20.0] }', base=FREE_FLOW,
+                     objective=f'metric = "avg_speed_all"\ndirection = "{direction}"')
     tune = read_tune(write(tmp_path, text))
     study, _ = tuning.optimise(tune, tmp_path / "v0.db")
     for t in study.get_trials(states=(TrialState.COMPLETE,)):
@@ -205,7 +206,8 @@ GOOD_PARAMS = "lambda_d = { low = 1.0, high = 1000.0, log = true }"
     (GOOD_HEAD, "lambda_d = { low = 1.0, high = 2e6 }", None, "params.lambda_d.high"),
     (GOOD_HEAD, "lambda_d = { low = 0.0, high = 10.0, log = true }", None,
      "params.lambda_d.low: must be > 0 with log = true"),
-    (GOOD_HEAD, "lambda_d = { low = 10.0, high = 1.0 }", None, "params.lambda_d: low must be below"),
+    (GOOD_HEAD, "lambda_d = { low = 10.0, high = 1.0 }", None,
+     "params.lambda_d: low must be below"),
     (GOOD_HEAD, "lambda_d = { low = 1.0, high = 10.0, step = 20.0 }", None, "params.lambda_d.step"),
     (GOOD_HEAD, "lambda_d = { low = 1.0, hi = 10.0 }", None, "params.lambda_d.hi: unknown field"),
     (GOOD_HEAD, "lambda_x = { low = 1.0, high = 10.0 }", None, "params.lambda_x: unknown setting"),
@@ -215,7 +217,7 @@ GOOD_PARAMS = "lambda_d = { low = 1.0, high = 1000.0, log = true }"
     (GOOD_HEAD, "\"road.n_lanes\" = { low = 2, high = 4, int = false }", None,
      "params.road.n_lanes.int"),
     (GOOD_HEAD, "model = { choices = [\"neo\", \"robot\"] }", None, "params.model.choices"),
-    (GOOD_HEAD, "lambda_d = { low = 1.0, high = 10.0 }\n\"cav.lambda_d\" = { low = 1.0, high = 5.0 }",
+    (GOOD_HEAD, 'lambda_d = { low = 1.0, high = 10.0 }\n"cav.lambda_d" = { low = 1.0, high = 5.0 }',
      None, "params.cav.lambda_d: the same setting as params.lambda_d"),
     (GOOD_HEAD, "\"lc.b_safe\" = { low = 2.0, high = 6.0 }", None,
      "params.lc.b_safe = 6.0 on the base: lc.b_safe_urgent: must be >= lc.b_safe"),
@@ -229,7 +231,8 @@ GOOD_PARAMS = "lambda_d = { low = 1.0, high = 1000.0, log = true }"
     (GOOD_HEAD + "\nholdout = 5\nholdout_seed = 1", GOOD_PARAMS, None,
      "holdout_seed: the held-out seeds 1..5 must not overlap the trial seeds 0..1"),
     ('name = "../x"', GOOD_PARAMS, None, "name: must be a plain file name"),
-    (GOOD_HEAD.replace("trials = 2", "trials = 0"), GOOD_PARAMS, None, "trials: must be an integer"),
+    (GOOD_HEAD.replace("trials = 2", "trials = 0"), GOOD_PARAMS, None,
+     "trials: must be an integer"),
 ])
 def test_bad_tune_file_exits_2_with_one_line(tmp_path, capsys, head, params, objective, field):
     kwargs = {"objective": objective} if objective else {}
