@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml $(CONSTRAINTS) | $(BIN)/activate
 	touch $@
 
 $(VENV)/.installed-dev: pyproject.toml $(CONSTRAINTS) | $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e ".[dev,sumo,cluster]"
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e ".[dev,sumo,cluster,rl]"
 	touch $(VENV)/.installed $@
 
 # headless Chromium for the viewer's browser tests (tests/test_viewer_browser.py, driven by
