@@ -15,7 +15,7 @@ from neolane.experiments.executor import execute
 from neolane.experiments.grid import expand
 from neolane.experiments.results import format_rows, group_stats, plot, summary
 from neolane.experiments.store import Store
-from neolane.metrics import t_quantile_975
+from scipy.stats import t as student_t
 
 BASE = {"scenario": "discretionary", "incident": "stopped", "horizon": 30.0}
 DROPPED = ("human", 800.0, 2)
@@ -95,7 +95,7 @@ def test_group_stats_are_the_mean_and_t_interval_of_the_runs(store, table):
                                                 table["avg_speed_all"])
                            if m == model and i == inflow])
             assert n == len(ys) == (2 if (model, inflow) == DROPPED[:2] else 3)
-            half = t_quantile_975(n - 1) * ys.std(ddof=1) / math.sqrt(n)
+            half = student_t.ppf(0.975, n - 1) * ys.std(ddof=1) / math.sqrt(n)
             assert mean == pytest.approx(ys.mean()) and high - mean == pytest.approx(half)
             assert mean - low == pytest.approx(half)
 

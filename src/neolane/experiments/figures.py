@@ -95,34 +95,42 @@ def _gain_axis(ax):
     ax.set_ylabel("avg. speed gain over human-only [%]")
 
 
-def model_parameters(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
-    """Figure 1: gain in average speed (all, CAVs) per inflow, per incident and model."""
+def _gain_panels(res: Results, xs, select, x_name: str, xlabel: str, offset: float):
+    """Figures 1 and 2: one row of panels per incident (gain of all vehicles, of the CAVs)
+    over ``xs``; select(x) -> the Results.gains filters of a point. Returns (figure, table
+    rows, every plotted stat)."""
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    table = [["incident", "inflow [veh/h/lane]", "model", "gain all [%]", "gain CAVs [%]",
-              "runs"]]
+    table = [["incident", x_name, "model", "gain all [%]", "gain CAVs [%]", "runs"]]
     every = []
     for i, inc in enumerate(INCIDENTS):
-        gains = {(name, metric): [res.gains(model, metric, scenario="discretionary", incident=inc,
-                                            inflow=q, penetration=BASE_PENETRATION)
-                                  for q in INFLOWS]
+        gains = {(name, metric): [res.gains(model, metric, scenario="discretionary",
+                                            incident=inc, **select(x)) for x in xs]
                  for name, model in CAV_MODELS.items() for metric, _ in SPEEDS}
         every += gains.values()
         for j, (metric, what) in enumerate(SPEEDS):
             ax = axes[i, j]
             for k, name in enumerate(CAV_MODELS):
-                _errorbar(ax, INFLOWS, gains[name, metric], name, STYLE[name],
-                          offset=(k - 1) * 15)
+                _errorbar(ax, xs, gains[name, metric], name, STYLE[name],
+                          offset=(k - 1) * offset)
             _gain_axis(ax)
             ax.set_title(f"{inc} incident: {what}")
             if i == 1:
-                ax.set_xlabel("inflow [veh/h/lane]")
-        for iq, q in enumerate(INFLOWS):
+                ax.set_xlabel(xlabel)
+        for ix, x in enumerate(xs):
             for name in CAV_MODELS:
-                a, c = gains[name, "avg_speed_all"][iq], gains[name, "avg_speed_cav"][iq]
-                table.append([inc, f"{q:g}", name, _fmt(a), _fmt(c), str(a["n"])])
+                a, c = gains[name, "avg_speed_all"][ix], gains[name, "avg_speed_cav"][ix]
+                table.append([inc, f"{x:g}", name, _fmt(a), _fmt(c), str(a["n"])])
     fig.tight_layout(rect=(0, 0, 1, 0.93))
     _legend_below(fig, axes[0, 0])
+    return fig, table, every
+
+
+def model_parameters(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
+    """Figure 1: gain in average speed (all, CAVs) per inflow, per incident and model."""
+    fig, table, every = _gain_panels(
+        res, INFLOWS, lambda q: {"inflow": q, "penetration": BASE_PENETRATION},
+        "inflow [veh/h/lane]", "inflow [veh/h/lane]", 15)
     fig.suptitle(f"Effect of the model parameters (discretionary, {BASE_PENETRATION:.0%} CAVs)"
                  f"\nmean and 95% t-interval over seeds; {_runs(*every)}")
     return _save(fig, out, "fig1_model_parameters"), table
@@ -130,31 +138,8 @@ def model_parameters(res: Results, out: Path) -> tuple[list[Path], list[list[str
 
 def penetration(res: Results, out: Path) -> tuple[list[Path], list[list[str]]]:
     """Figure 2: gains vs penetration per incident, each seed averaged over the inflows."""
-    plt = _plt()
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    table = [["incident", "penetration", "model", "gain all [%]", "gain CAVs [%]", "runs"]]
-    every = []
-    for i, inc in enumerate(INCIDENTS):
-        gains = {(name, metric): [res.gains(model, metric, scenario="discretionary",
-                                            incident=inc, penetration=p)
-                                  for p in PENETRATIONS]
-                 for name, model in CAV_MODELS.items() for metric, _ in SPEEDS}
-        every += gains.values()
-        for j, (metric, what) in enumerate(SPEEDS):
-            ax = axes[i, j]
-            for k, name in enumerate(CAV_MODELS):
-                _errorbar(ax, PENETRATIONS, gains[name, metric], name, STYLE[name],
-                          offset=(k - 1) * 0.008)
-            _gain_axis(ax)
-            ax.set_title(f"{inc} incident: {what}")
-            if i == 1:
-                ax.set_xlabel("CAV penetration rate [-]")
-        for ip, p in enumerate(PENETRATIONS):
-            for name in CAV_MODELS:
-                a, c = gains[name, "avg_speed_all"][ip], gains[name, "avg_speed_cav"][ip]
-                table.append([inc, f"{p:g}", name, _fmt(a), _fmt(c), str(a["n"])])
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
-    _legend_below(fig, axes[0, 0])
+    fig, table, every = _gain_panels(res, PENETRATIONS, lambda p: {"penetration": p},
+                                     "penetration", "CAV penetration rate [-]", 0.008)
     fig.suptitle(f"Effect of the penetration rate (discretionary)\nmean and 95% t-interval "
                  f"over seeds, each seed averaged over the {len(INFLOWS)} inflows; "
                  f"{_runs(*every)}")
