@@ -106,7 +106,8 @@ INTERVAL_KIND = {
     **{m: "bootstrap" for m in ("entered", "exited", "exited_ramp", "outflow", "lane_changes",
                                  "routed", "failures", "unresolved", "veh_km", "lc_per_veh_km",
                                  "lc_per_vehicle", "early_lc_per_vehicle", "time_below_2ms",
-                                 *PER_RUN)},
+                                 "trips", "travel_time", "delay", "travel_time_p50",
+                                 "travel_time_p90", *PER_RUN)},
 }
 """The interval of each metric over seeds (neolane.stats; docs/model.md, "Statistics"):
 ``t``, the t-interval, for speeds (means over many vehicle-steps, far from any bound);
