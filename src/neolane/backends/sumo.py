@@ -110,7 +110,7 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     advice = np.full(cap, INF)  # never set: merging is refused in this backend
     n_out = lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
                               controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                              advice, wish)
+                              advice, wish, np.zeros(0, np.int64))
     for c in range(n_out):
         out_target[c] = lane[out_id[c]]
     return n_out

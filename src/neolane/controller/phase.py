@@ -24,6 +24,8 @@ from neolane.controller.registry import MOBIL
 
 TARGET_LANE = 0
 """The off-ramp is reached from lane 0."""
+OVERRIDE_FREE = 2
+"""An ``override`` entry leaving the vehicle's decision to its class's model."""
 
 
 @njit(cache=True)
@@ -71,7 +73,7 @@ def front_to_back(ids, n, lane, x, scratch):
 
 @njit(cache=True)
 def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
-                      bc, want, cands, out_id, out_from, out_reason, advice, wish):
+                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override):
     """Decide and apply this step's lane changes; returns how many were applied.
 
     p: the run record (controller.record); weights: the per-class matrix (WEIGHT_COLUMNS);
@@ -83,25 +85,28 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     are scratch arrays (size >= number of ids, want all zero). advice [m/s2] (by id):
     the decisions' acceleration caps (merging, yielding: controller.merging) are lowered in
     place; the longitudinal update applies and resets them. wish [ids, 2]: each vehicle's
-    wanted direction and since when [s] (lc.persistence), updated in place.
+    wanted direction and since when [s] (lc.persistence), updated in place. override (by id,
+    or length 0: none): a policy's requested direction (-1 right, 0 keep, +1 left;
+    OVERRIDE_FREE: the model's) replacing the decision of an eligible vehicle, made only
+    when safe by the same criterion and re-checked like every decision (neolane.gym).
     """
     if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
         # the paper's model: compiled with no dispatch (controller.models)
         return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, mobil.local_incentive)
+                                advice, wish, override, mobil.local_incentive)
     return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled,
                             t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                            models.local_incentive)
+                            override, models.local_incentive)
 
 
 @njit(cache=True, inline="always")
 def decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
-                     bc, want, cands, out_id, out_from, out_reason, advice, wish,
+                     bc, want, cands, out_id, out_from, out_reason, advice, wish, override,
                      local_incentive):
     """The phase with a given model function (compiled for each one it is called with)."""
     n_cand = decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
-                    want, cands, advice, wish, local_incentive)
+                    want, cands, advice, wish, override, local_incentive)
     if n_cand == 0:
         return 0
     front_to_back(cands, n_cand, lane, x, out_id)
@@ -135,13 +140,14 @@ def _context(p, bc):
 
 @njit(cache=True, inline="always")
 def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want, cands,
-           advice, wish, local_incentive):
+           advice, wish, override, local_incentive):
     """Every eligible vehicle's decision on the state at t: want[i] = -1 / +1 for the
     better direction whose safe incentive exceeds the threshold; the deciding ids go to
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
     zone that does not move towards the ramp gets its merging advice, and the target-lane
     follower its yielding advice (controller.merging). With lc.persistence > 0 a vehicle
-    changes only once the same direction has qualified at every decision for that long."""
+    changes only once the same direction has qualified at every decision for that long.
+    An override (lane_change_phase) replaces the decision, persistence aside."""
     nl = p.road_n_lanes
     L = p.idm_length
     idm, road, head, threshold, fail_pos = _context(p, bc)
@@ -151,6 +157,7 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
     merge_distance, merge_decel = p.lc_merge_distance, p.lc_merge_decel
     b_safe_urgent, yield_decel = p.lc_b_safe_urgent, p.lc_yield_decel
     persistence = p.lc_persistence
+    overriding = override.shape[0] > 0
     n_cand = 0
     for ln in range(nl):
         pr = 1
@@ -180,6 +187,8 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                                            b_safe_urgent)
             best = threshold
             best_dir = 0
+            req = override[i] if overriding else OVERRIDE_FREE
+            req_safe = False
             for d in (-1, 1):
                 tl = ln + d
                 if tl < 0 or tl >= nl:
@@ -195,12 +204,16 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                 if safe and g > best:
                     best = g
                     best_dir = d
+                if d == req:
+                    req_safe = safe
             if persistence > 0.0:
                 if best_dir == 0 or wish[i, 0] != best_dir:
                     wish[i, 0] = best_dir
                     wish[i, 1] = t
                 if t - wish[i, 1] < persistence - 1e-9:
                     best_dir = 0
+            if req != OVERRIDE_FREE:
+                best_dir = req if req_safe else 0
             if in_zone and best_dir != -1 and xi >= fail_pos - merge_distance:
                 lead2 = order[ln - 1, pr - 1]  # towards the ramp (TARGET_LANE = 0)
                 fol2 = order[ln - 1, pr]

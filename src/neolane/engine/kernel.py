@@ -28,12 +28,18 @@ record             FCD rows, when asked                        _Run.record
 =================  ==========================================  ======================
 
 The controller's phases are functions; the engine's own (move, exits, insert, record) are
-blocks of ``simulate_run`` headed by their names, with move and exits in one pass over the
+blocks of ``run_steps`` headed by their names, with move and exits in one pass over the
 lanes: moving them into functions called once per step costs 4-6% of the throughput (the
 array arguments' reference counting; measured A/B, docs/performance.md).
+
+The run is resumable: its state is a ``State`` of arrays (new_state, init_state),
+``run_steps`` advances it by any number of steps, ``finish_run`` writes the run-level
+accumulators. ``simulate_run`` calls run_steps once for all the steps; neolane.gym calls it
+a step at a time, with the lane-change phase's per-vehicle override (controller.phase).
 """
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -57,6 +63,19 @@ INCIDENT_NONE = INCIDENT_KINDS.index("none")
 INCIDENT_STOPPED = INCIDENT_KINDS.index("stopped")
 
 
+State = namedtuple("State", (
+    "x", "v", "acc", "lane", "cls", "route", "next_lc", "last_from", "last_lc", "advice",
+    "wish", "want", "order", "cnt", "queue", "q_head", "q_tail", "cands", "controlled",
+    "lc_id", "lc_from", "lc_reason", "bc", "noise_key", "at_end", "ctr", "clock"))
+"""The state of one run between steps (arrays only, so a batch stacks them): vehicles by
+id (cap = arrivals + 1 ids, then the front and back sentinels), the lanes' order lists,
+the insertion queues, the broadcast, scratch arrays of the lane-change phase, the
+accumulators at the end (a drain's snapshot), ``ctr`` (CTR_* counters) and ``clock``
+(CLOCK_* times [s])."""
+CTR_STEP, CTR_RELEASED, CTR_INCIDENT_EXITED, CTR_DRAINING, CTR_DONE = range(5)
+CLOCK_T_END, CLOCK_T_LAST = range(2)
+
+
 @njit(cache=True)
 def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec,
                  rec_n, lcl, lcl_n):
@@ -69,17 +88,96 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     (layout.LC_COLUMNS) into lcl[lcl_n[0]:]. With a drain (p.drain_steps > 0) the run goes
     on after its end until no routed vehicle is left; the accumulators are those at the
     end, except the routed vehicles' ramp exits and failures.
-
-    Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
-    sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
-    x = -inf, v = 0), so every neighbour is a plain array read: a missing leader is at
-    +inf, a missing follower at -inf, the encoding the MOBIL terms expect.
     """
-    n_arr = arr_t.shape[0]
+    s = new_state(p, arr_t.shape[0] + 1, out.shape[0])
+    init_state(p, arr_cls, arr_route, seed, s)
+    run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n, s,
+              p.n_steps + p.drain_steps + 1, np.zeros(0, np.int64))
+    finish_run(p, s, out)
+
+
+@njit(cache=True)
+def new_state(p, cap, n_metrics):
+    """An uninitialised State for up to cap - 1 arrivals (init_state fills it)."""
     nl = p.road_n_lanes
-    cap = n_arr + 1
+    return State(np.empty(cap + 2), np.empty(cap + 2), np.empty(cap),
+                 np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
+                 np.empty(cap), np.empty(cap, np.int64), np.empty(cap), np.empty(cap),
+                 np.empty((cap, 2)), np.empty(cap, np.int64), np.empty((nl, cap + 2), np.int64),
+                 np.empty(nl, np.int64), np.empty((nl, cap), np.int64), np.empty(nl, np.int64),
+                 np.empty(nl, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
+                 np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
+                 np.empty(BC_SPEEDS + nl), np.empty(cap, np.uint64), np.empty(n_metrics),
+                 np.empty(5, np.int64), np.empty(2))
+
+
+@njit(cache=True)
+def init_state(p, arr_cls, arr_route, seed, s):
+    """Reset the State s to t = 0 before the first insertion (step -1): empty lanes but
+    the incident vehicle (id 0), arrivals i with class arr_cls[i] and route arr_route[i]
+    as ids i + 1, the per-vehicle noise streams of ``seed``."""
+    cap = s.x.shape[0] - 2
     front = cap
     back = cap + 1
+    s.x[:] = 0.0
+    s.v[:] = 0.0
+    s.x[front] = INF
+    s.x[back] = -INF
+    s.acc[:] = 0.0
+    s.lane[:] = 0
+    s.cls[:] = 0
+    s.route[:] = 0
+    s.next_lc[:] = 0.0
+    s.last_from[:] = -1  # the lane left with the last change
+    s.last_lc[:] = 0.0  # the time of the last change [s]
+    s.advice[:] = INF  # acceleration caps from the lane-change phase [m/s2]
+    s.wish[:] = 0.0  # wanted direction and since when [s] (lc.persistence)
+    s.want[:] = 0
+    s.order[:, 0] = front
+    s.order[:, 1] = back
+    s.cnt[:] = 0
+    s.q_head[:] = 0
+    s.q_tail[:] = 0
+    s.controlled[:] = 1
+    s.bc[:] = 0.0
+    for i in range(cap):  # per-vehicle noise stream (rng.py)
+        s.noise_key[i] = stream_key(seed, STREAM_ACCEL, i)
+    s.at_end[:] = 0.0  # the accumulators at the end, kept through a drain
+    for i in range(arr_cls.shape[0]):
+        s.cls[i + 1] = arr_cls[i]
+        s.route[i + 1] = arr_route[i]
+    if p.incident_kind != INCIDENT_NONE:
+        s.cls[0] = INCIDENT
+        s.lane[0] = p.incident_lane
+        s.x[0] = p.incident_pos
+        s.v[0] = 0.0 if p.incident_kind == INCIDENT_STOPPED else p.incident_speed
+        s.order[p.incident_lane, 1] = 0
+        s.order[p.incident_lane, 2] = back
+        s.cnt[p.incident_lane] = 1
+    s.ctr[:] = 0
+    s.ctr[CTR_STEP] = -1
+    s.clock[CLOCK_T_END] = p.n_steps * p.sim_dt
+    s.clock[CLOCK_T_LAST] = s.clock[CLOCK_T_END]
+
+
+@njit(cache=True)
+def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n, s,
+              n_run, override):
+    """Advance the run in State s by up to n_run steps (fewer when it ends); returns True
+    once the run has ended. Arguments as in simulate_run; override: the lane-change
+    phase's per-vehicle override (controller.phase; length 0: none)."""
+    if s.ctr[CTR_DONE] != 0:
+        return True
+    x, v, acc, lane, cls, route = s.x, s.v, s.acc, s.lane, s.cls, s.route
+    next_lc, last_from, last_lc, advice, wish, want = (s.next_lc, s.last_from, s.last_lc,
+                                                       s.advice, s.wish, s.want)
+    order, cnt, queue, q_head, q_tail, cands = s.order, s.cnt, s.queue, s.q_head, s.q_tail, s.cands
+    controlled, lc_id, lc_from, lc_reason, bc = (s.controlled, s.lc_id, s.lc_from, s.lc_reason,
+                                                 s.bc)
+    noise_key, at_end, ctr = s.noise_key, s.at_end, s.ctr
+    n_arr = arr_t.shape[0]
+    nl = p.road_n_lanes
+    back = x.shape[0] - 1
     L = p.idm_length
     dt = p.sim_dt
     # parameters read in the step loop, as loop-invariant locals (lanechange.py)
@@ -89,58 +187,18 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     road_end = p.road_length
     ramp_pos = p.road_ramp_pos
     fail_pos = p.road_ramp_pos - p.road_fail_offset
-    x = np.zeros(cap + 2)
-    v = np.zeros(cap + 2)
-    x[front] = INF
-    x[back] = -INF
-    acc = np.zeros(cap)
-    lane = np.zeros(cap, np.int64)
-    cls = np.zeros(cap, np.int64)
-    route = np.zeros(cap, np.int64)
-    next_lc = np.zeros(cap)
-    last_from = np.full(cap, -1, np.int64)  # the lane left with the last change
-    last_lc = np.zeros(cap)  # the time of the last change [s]
-    advice = np.full(cap, INF)  # acceleration caps from the lane-change phase [m/s2]
-    wish = np.zeros((cap, 2))  # wanted direction and since when [s] (lc.persistence)
-    want = np.zeros(cap, np.int64)
-    order = np.empty((nl, cap + 2), np.int64)
-    order[:, 0] = front
-    order[:, 1] = back
-    cnt = np.zeros(nl, np.int64)
-    queue = np.empty((nl, cap), np.int64)
-    q_head = np.zeros(nl, np.int64)
-    q_tail = np.zeros(nl, np.int64)
-    cands = np.empty(cap, np.int64)
-    controlled = np.ones(cap, np.int64)
-    lc_id = np.empty(cap, np.int64)
-    lc_from = np.empty(cap, np.int64)
-    lc_reason = np.empty(cap, np.int64)
-    bc = np.zeros(BC_SPEEDS + nl)
     noise_scale = math.sqrt(dt) * p.idm_accel_noise  # the noise is sqrt(dt) * sigma * N(0, 1)
-    noise_key = np.empty(cap, np.uint64)  # per-vehicle noise stream (rng.py)
-    for i in range(cap):
-        noise_key[i] = stream_key(seed, STREAM_ACCEL, i)
-
-    for i in range(n_arr):
-        cls[i + 1] = arr_cls[i]
-        route[i + 1] = arr_route[i]
-    if p.incident_kind != INCIDENT_NONE:
-        cls[0] = INCIDENT
-        lane[0] = p.incident_lane
-        x[0] = p.incident_pos
-        v[0] = 0.0 if p.incident_kind == INCIDENT_STOPPED else p.incident_speed
-        order[p.incident_lane, 1] = 0
-        order[p.incident_lane, 2] = back
-        cnt[p.incident_lane] = 1
-    released = 0
-    t_end = p.n_steps * dt
-    incident_exited = False
     merging = p.lc_merge_distance > 0.0  # only then is any advice given
-    at_end = np.zeros(out.shape[0])  # the accumulators at the end, kept through a drain
-    draining = False
-    t_last = t_end
+    released = ctr[CTR_RELEASED]
+    incident_exited = ctr[CTR_INCIDENT_EXITED] != 0
+    draining = ctr[CTR_DRAINING] != 0
+    t_end = s.clock[CLOCK_T_END]
+    t_last = s.clock[CLOCK_T_LAST]
+    total = p.n_steps + p.drain_steps
+    stop = min(ctr[CTR_STEP] + n_run, total)
+    done = stop == total
 
-    for step in range(-1, p.n_steps + p.drain_steps):  # step -1: the insertion at t = 0
+    for step in range(ctr[CTR_STEP], stop):  # step -1: the insertion at t = 0
         t = step * dt  # time at the start of this step
         t_new = (step + 1) * dt
         if step >= 0:
@@ -150,7 +208,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
             # decide, apply; then the applied changes' cooldowns, counts and log rows
             n_lc = lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
                                      controlled, t, bc, want, cands, lc_id, lc_from,
-                                     lc_reason, advice, wish)
+                                     lc_reason, advice, wish, override)
             for c in range(n_lc):
                 i = lc_id[c]
                 next_lc[i] = t + p.lc_cooldown
@@ -297,26 +355,43 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                     if cls[i] != INCIDENT:
                         out[cls[i] * N_PER_CLASS + DISTANCE] += x[i]
             if p.drain_steps == 0:
+                done = True
                 break
             draining = True
             at_end[:] = out
         if draining and routed_on_road(out) == 0:
+            done = True
             break
 
-    if draining:  # the routed vehicles' outcomes after the end count; nothing else does
+    ctr[CTR_STEP] = stop
+    ctr[CTR_RELEASED] = released
+    ctr[CTR_INCIDENT_EXITED] = 1 if incident_exited else 0
+    ctr[CTR_DRAINING] = 1 if draining else 0
+    ctr[CTR_DONE] = 1 if done else 0
+    s.clock[CLOCK_T_END] = t_end
+    s.clock[CLOCK_T_LAST] = t_last
+    return done
+
+
+@njit(cache=True)
+def finish_run(p, s, out):
+    """The run-level accumulators of an ended run in State s (once, after run_steps)."""
+    t_end = s.clock[CLOCK_T_END]
+    at_end = s.at_end
+    if s.ctr[CTR_DRAINING] != 0:  # the routed vehicles' outcomes after the end count; nothing else does
         for c in (HUMAN, CAV):
             for col in (EXITED_RAMP, FAILURES):
                 at_end[c * N_PER_CLASS + col] = out[c * N_PER_CLASS + col]
         out[:] = at_end
-        out[T_DRAIN] = t_last - t_end
+        out[T_DRAIN] = s.clock[CLOCK_T_LAST] - t_end
 
     waiting = 0
-    for ln in range(nl):
-        waiting += q_tail[ln] - q_head[ln]
+    for ln in range(p.road_n_lanes):
+        waiting += s.q_tail[ln] - s.q_head[ln]
     out[T_END] = t_end
-    out[RELEASED] = released
+    out[RELEASED] = s.ctr[CTR_RELEASED]
     out[WAITING] = waiting
-    out[INCIDENT_EXIT] = 1.0 if incident_exited else 0.0
+    out[INCIDENT_EXIT] = 1.0 if s.ctr[CTR_INCIDENT_EXITED] != 0 else 0.0
 
 
 @njit(cache=True)
