@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml $(CONSTRAINTS) | $(BIN)/activate
 	touch $@
 
 $(VENV)/.installed-dev: pyproject.toml $(CONSTRAINTS) | $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e ".[dev,sumo,cluster]"
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e ".[dev,sumo,cluster,rl]"
 	touch $(VENV)/.installed $@
 
 # regenerate the pins from the dev environment (after changing pyproject.toml's dependencies)

@@ -8,6 +8,7 @@ for safety against the lanes as already changed. Works on the engine's lane layo
 sentinel (x = +inf) and a back sentinel (x = -inf, v = 0).
 """
 
+import numpy as np
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
@@ -98,6 +99,19 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled,
                             t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
                             override, models.local_incentive)
+
+
+@njit(cache=True)
+def decisions(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want,
+              cands, advice, wish):
+    """The decisions alone (decide: want, cands; returns their number), with the model
+    dispatch of lane_change_phase; what a scripted policy asks of a model (neolane.gym)."""
+    none = np.zeros(0, np.int64)
+    if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
+        return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
+                      want, cands, advice, wish, none, mobil.local_incentive)
+    return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want,
+                  cands, advice, wish, none, models.local_incentive)
 
 
 @njit(cache=True, inline="always")

@@ -76,6 +76,22 @@ CTR_STEP, CTR_RELEASED, CTR_INCIDENT_EXITED, CTR_DRAINING, CTR_DONE = range(5)
 CLOCK_T_END, CLOCK_T_LAST = range(2)
 
 
+def batch_of(template, n: int) -> State:
+    """A State of n runs (each field stacked on a leading axis, zeroed) shaped like the
+    State ``template`` (from new_state); state_at(batch, r) is run r's view of it."""
+    return State(*[np.zeros((n,) + a.shape, a.dtype) for a in template])
+
+
+@njit(cache=True)
+def state_at(b, r):
+    """The State of run r of a batch made by batch_of (views, every field)."""
+    return State(b.x[r], b.v[r], b.acc[r], b.lane[r], b.cls[r], b.route[r], b.next_lc[r],
+                 b.last_from[r], b.last_lc[r], b.advice[r], b.wish[r], b.want[r], b.order[r],
+                 b.cnt[r], b.queue[r], b.q_head[r], b.q_tail[r], b.cands[r], b.controlled[r],
+                 b.lc_id[r], b.lc_from[r], b.lc_reason[r], b.bc[r], b.noise_key[r],
+                 b.at_end[r], b.ctr[r], b.clock[r])
+
+
 @njit(cache=True)
 def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec,
                  rec_n, lcl, lcl_n):

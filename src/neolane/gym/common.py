@@ -1,0 +1,39 @@
+"""What the three environments share: the RunSpec of their arguments, the spaces."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from neolane.gym.observation import ACTIONS, N_FEATURES, bounds
+from neolane.settings import RunSpec
+
+
+def make_spec(scenario: str, incident: str | None, model: str, spec: RunSpec | None,
+              settings: dict) -> RunSpec:
+    """``spec`` if given, else scenarios.build(scenario, incident, model, **settings); the
+    CAV class's model is what CAVs beyond max_agents follow."""
+    if spec is not None:
+        return spec
+    from neolane import scenarios
+
+    return scenarios.build(scenario, incident, model=model, **settings)
+
+
+def row_space(spec: RunSpec, view: float):
+    """The Box of one CAV's observation row (observation.FEATURES)."""
+    from gymnasium import spaces
+
+    low, high = bounds(spec, view)
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+def run_spaces(spec: RunSpec, view: float, max_agents: int):
+    """(observation, action) spaces of one run: Box [K, N_FEATURES] (empty rows zero),
+    MultiDiscrete [K] of observation.ACTIONS."""
+    from gymnasium import spaces
+
+    low, high = bounds(spec, view)
+    low = np.minimum(np.broadcast_to(low, (max_agents, N_FEATURES)), 0.0).astype(np.float32)
+    high = np.broadcast_to(high, (max_agents, N_FEATURES)).astype(np.float32)
+    return (spaces.Box(low, high, dtype=np.float32),
+            spaces.MultiDiscrete(np.full(max_agents, len(ACTIONS))))

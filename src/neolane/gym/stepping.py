@@ -1,0 +1,195 @@
+"""Compiled stepping of a batch of runs for the environments: reset, one step with the
+CAVs' requested lane changes, the observations, a model's decisions (scripted policies).
+
+A batch is the engine's resumable form (engine.kernel: State, run_steps) stacked over runs
+(kernel.batch_of / state_at). Each call is one compiled, parallel pass over the runs.
+CAV agents of a run are the CAVs on the road by increasing id (arrival order), the first
+K of them in the K observation rows (``slots``: their ids, -1 in empty rows); CAVs beyond
+K keep their class's model.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from neolane.codes import CAV, RAMP
+from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, update_broadcast
+from neolane.controller.phase import OVERRIDE_FREE, decisions, first_not_ahead
+from neolane.engine.kernel import CTR_DONE, CTR_STEP, finish_run, init_state, run_steps, state_at
+from neolane.gym.observation import (
+    BC_VALID as F_BC_VALID, DIRECTIONS, EXECUTED, EXISTS, FOLLOW_GAP, FOLLOW_SPEED,
+    HEAD_DISTANCE, IGNORED, LANE, LEAD_GAP, LEAD_SPEED, NONE, PER_SIDE, POS, PRESENT,
+    RAMP_DISTANCE, READY, REFUSED, ROUTED, SIDE0, SPEED, TAIL_DISTANCE, V_AVG,
+)
+
+@njit(cache=True)
+def _clip(value, lo, hi):
+    return min(max(value, lo), hi)
+
+
+@njit(cache=True)
+def observe(p, s, seed, view, obs, slots):
+    """The observation rows obs [K, N_FEATURES] and slots [K] of run State s at the start
+    of its next step (the broadcast brought to that step: update_broadcast is idempotent
+    within a step); returns the number of filled rows."""
+    nl = p.road_n_lanes
+    L = p.idm_length
+    step = s.ctr[CTR_STEP]
+    t = step * p.sim_dt
+    if p.use_bc and step >= 0:
+        update_broadcast(p, s.order, s.cnt, s.x, s.v, step, seed, s.bc)
+    x, v, order, cnt = s.x, s.v, s.order, s.cnt
+    ids = s.cands  # scratch between steps
+    n = 0
+    for ln in range(nl):
+        for k in range(1, cnt[ln] + 1):
+            i = order[ln, k]
+            if s.cls[i] == CAV:
+                ids[n] = i
+                n += 1
+    ids[:n].sort()
+    m = min(n, slots.shape[0])
+    obs[:] = 0.0
+    slots[:] = -1
+    vmax = 2.0 * p.idm_v0
+    d = p.road_length
+    fail_pos = p.road_ramp_pos - p.road_fail_offset
+    valid = s.bc[BC_VALID] != 0.0
+    for r in range(m):
+        i = ids[r]
+        slots[r] = i
+        xi = x[i]
+        ln = s.lane[i]
+        routed = s.route[i] == RAMP
+        row = obs[r]
+        row[PRESENT] = 1.0
+        row[LANE] = ln
+        row[SPEED] = _clip(v[i], 0.0, vmax)
+        row[POS] = _clip(xi, 0.0, d)
+        ready = (s.controlled[i] != 0 and t >= s.next_lc[i] - 1e-9
+                 and not (routed and xi >= fail_pos))
+        row[READY] = 1.0 if ready else 0.0
+        if routed:
+            row[ROUTED] = 1.0
+            row[RAMP_DISTANCE] = _clip(p.road_ramp_pos - xi, -d, d)
+        if valid:
+            row[F_BC_VALID] = 1.0
+            row[HEAD_DISTANCE] = _clip(s.bc[BC_HEAD] - xi, -d, d)
+            row[TAIL_DISTANCE] = _clip(s.bc[BC_TAIL] - xi, -d, d)
+        for side in range(3):
+            tl = ln + side - 1
+            if tl < 0 or tl >= nl:
+                continue
+            c = SIDE0 + side * len(PER_SIDE)
+            pt = first_not_ahead(order, cnt, tl, x, xi)
+            if tl == ln:
+                while order[ln, pt] != i:
+                    pt += 1
+                fol = order[ln, pt + 1]
+            else:
+                fol = order[tl, pt]
+            lead = order[tl, pt - 1]
+            row[c + EXISTS] = 1.0
+            if x[lead] < math.inf:
+                row[c + LEAD_GAP] = _clip(x[lead] - L - xi, -L, view)
+                row[c + LEAD_SPEED] = _clip(v[lead], 0.0, vmax)
+            else:
+                row[c + LEAD_GAP] = view
+                row[c + LEAD_SPEED] = p.idm_v0
+            if x[fol] > -math.inf:
+                row[c + FOLLOW_GAP] = _clip(xi - L - x[fol], -L, view)
+                row[c + FOLLOW_SPEED] = _clip(v[fol], 0.0, vmax)
+            else:
+                row[c + FOLLOW_GAP] = view
+            if valid:
+                row[c + V_AVG] = _clip(s.bc[BC_SPEEDS + tl], 0.0, vmax)
+    return m
+
+
+@njit(cache=True, parallel=True)
+def reset_runs(rp, arr_cls, arr_route, seeds, out, b, which, n_slots):
+    """Runs r with which[r]: back to t = 0 before the insertion at t = 0 (init_state:
+    step -1 comes next), accumulators zeroed, no agent."""
+    for r in prange(seeds.shape[0]):
+        if not which[r]:
+            continue
+        s = state_at(b, r)
+        init_state(rp[r], arr_cls[r], arr_route[r], seeds[r], s)
+        out[r, :] = 0.0
+        n_slots[r] = 0
+
+
+@njit(cache=True, parallel=True)
+def step_runs(rp, cp, arr_t, arr_lane, seeds, out, b, override, actions, which, view, obs,
+              slots, n_slots, outcome, done):
+    """One step of every run r with which[r] (step -1 for a run just reset, which has no
+    agent yet): the CAV in row k of the last observation requests actions[r, k]
+    (observation.ACTIONS); then the outcomes [r, k] (observation.NONE...), the new
+    observations, done[r] once the run has ended."""
+    for r in prange(seeds.shape[0]):
+        if not which[r]:
+            continue
+        s = state_at(b, r)
+        ov = override[r]
+        for k in range(n_slots[r]):
+            ov[slots[r, k]] = DIRECTIONS[actions[r, k]]
+        counter = np.zeros(1, np.int64)
+        done[r] = run_steps(rp[r], cp[r], arr_t[r], arr_lane[r], seeds[r], out[r], 0,
+                            np.zeros((0, 8)), counter, np.zeros((0, 6)), counter, s, 1, ov)
+        nl = rp[r].road_n_lanes
+        for k in range(slots.shape[1]):
+            outcome[r, k] = NONE
+            if k >= n_slots[r]:
+                continue
+            i = slots[r, k]
+            d = ov[i]
+            ov[i] = OVERRIDE_FREE
+            if d == 0:
+                continue
+            ln = int(obs[r, k, LANE])
+            if s.lane[i] != ln:
+                outcome[r, k] = EXECUTED
+            elif obs[r, k, READY] == 0.0 or ln + d < 0 or ln + d >= nl:
+                outcome[r, k] = IGNORED
+            else:
+                outcome[r, k] = REFUSED
+        n_slots[r] = observe(rp[r], s, seeds[r], view, obs[r], slots[r])
+
+
+@njit(cache=True, parallel=True)
+def finish_runs(rp, b, out, which, final):
+    """final[r] = the ended run r's raw accumulators (out[r] with kernel.finish_run
+    applied: the engine's row) for each r with which[r]; out is left as it is."""
+    for r in prange(out.shape[0]):
+        if which[r]:
+            final[r, :] = out[r]
+            finish_run(rp[r], state_at(b, r), final[r])
+
+
+@njit(cache=True, parallel=True)
+def model_actions(rp, cw, seeds, b, slots, n_slots, actions):
+    """actions[r, k]: the action code the class model of per-class matrices cw[r] (its CAV
+    row) decides for the CAV in row k of run r at its next step, on the engine's rule
+    (controller.phase.decisions; no state changed but the persistence memory, which the
+    step itself updates the same way when its CAV model is this one)."""
+    for r in prange(seeds.shape[0]):
+        s = state_at(b, r)
+        p = rp[r]
+        step = s.ctr[CTR_STEP]
+        for k in range(slots.shape[1]):
+            actions[r, k] = 0
+        if step < 0 or s.ctr[CTR_DONE] != 0:
+            continue
+        t = step * p.sim_dt
+        if p.use_bc:
+            update_broadcast(p, s.order, s.cnt, s.x, s.v, step, seeds[r], s.bc)
+        advice = np.full(s.advice.shape[0], math.inf)
+        cands = np.empty(s.cands.shape[0], np.int64)
+        n = decisions(p, cw[r], s.order, s.cnt, s.x, s.v, s.cls, s.route, s.next_lc,
+                      s.controlled, t, s.bc, s.want, cands, advice, s.wish)
+        for k in range(n_slots[r]):
+            d = s.want[slots[r, k]]
+            actions[r, k] = 1 if d > 0 else (2 if d < 0 else 0)
+        for c in range(n):
+            s.want[cands[c]] = 0

@@ -1,0 +1,199 @@
+"""neolane.gym: the environments step the engine's own runs (scripted policies reproduce
+its metrics bit for bit), keep safety in the engine, and follow the Gymnasium / PettingZoo
+APIs."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from neolane import engine, layout as L, metrics, scenarios
+from neolane.controller.idm import idm_accel
+from neolane.engine.kernel import State, batch_of, new_state, state_at
+from neolane.gym import (LaneChangeEnv, LaneChangeParallelEnv, LaneChangeVectorEnv,
+                         MeanSpeedReward, MOBILPolicy, NEOPolicy, RunBatch)
+from neolane.gym import observation as O
+from neolane.settings import ParamError
+
+pytest.importorskip("gymnasium")
+SHORT = {"penetration": 0.3, "horizon": 150.0}
+
+
+def hex_metrics(raw, n_lanes=3):
+    return {k: float(v).hex() for k, v in metrics.run_metrics(raw, n_lanes).items()}
+
+
+def play(env, policy, seed):
+    obs, info = env.reset(seed=seed)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        done = terminated or truncated
+    return info["metrics"]
+
+
+@pytest.mark.parametrize("scenario, incident, policy, model", [
+    ("discretionary", "stopped", MOBILPolicy, "human"),
+    ("discretionary", "stopped", NEOPolicy, "neo"),
+    ("mandatory", None, NEOPolicy, "neo"),
+])
+def test_scripted_policies_are_the_engine_bit_for_bit(scenario, incident, policy, model):
+    spec = scenarios.build(scenario, incident, model=model, **SHORT)
+    env = LaneChangeEnv(spec=spec, max_agents=400)
+    got = play(env, policy(env), seed=7)
+    raw = engine.simulate([spec], [7])[0]
+    want = metrics.run_metrics(raw, 3)
+    assert got["lane_changes_cav"] > 0  # the policy did decide lane changes
+    assert {k: float(v).hex() for k, v in got.items()} == hex_metrics(raw)
+    assert want["entered_all"] > 0
+
+
+def test_vector_env_batch_is_the_engine_bit_for_bit():
+    spec = scenarios.build("mandatory", model="neo", **SHORT)
+    env = LaneChangeVectorEnv(spec=spec, num_envs=3, max_agents=400)
+    policy = NEOPolicy(env)
+    obs, _ = env.reset(seed=11)
+    final = np.full((3, L.N_METRICS), np.nan)
+    while np.isnan(final[:, 0]).any():
+        obs, _, _, truncated, info = env.step(policy(obs))
+        final[truncated] = info["final"][truncated]
+    raw = engine.simulate([spec] * 3, [11, 12, 13])
+    for r in range(3):
+        assert hex_metrics(final[r]) == hex_metrics(raw[r])
+
+
+def test_keep_actions_mean_no_cav_lane_change_while_humans_change():
+    env = LaneChangeEnv("discretionary", "stopped", max_agents=400, **SHORT)
+    m = play(env, lambda obs: np.zeros(400, np.int64), seed=3)
+    assert m["lane_changes_cav"] == 0.0
+    assert m["lane_changes_human"] > 0
+
+
+def new_follower_accel(row, side, spec):
+    """The new follower's IDM acceleration behind the CAV after a change to ``side``
+    (observation features), or None when its gap is beyond the view."""
+    c = O.SIDE0 + side * len(O.PER_SIDE)
+    i = spec.idm
+    if row[c + O.FOLLOW_GAP] >= 199.0:
+        return None
+    return idm_accel(float(row[c + O.FOLLOW_GAP]), float(row[c + O.FOLLOW_SPEED]),
+                     float(row[O.SPEED]), i.v0, i.T, i.a, i.b, i.delta, i.s0)
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**20), p_change=st.floats(0.05, 0.9))
+def test_random_requests_stay_safe_and_counted(seed, p_change):
+    """Requested changes are made only when MOBIL's safety criterion holds on the state
+    the request answered (recomputed from the observation), a refused or ignored request
+    leaves the lane unchanged, and every made change is counted by the engine."""
+    spec = scenarios.build("discretionary", "stopped", penetration=0.4, horizon=100.0)
+    env = LaneChangeEnv(spec=spec, max_agents=400)
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    made = 0
+    b_safe = spec.lc.b_safe
+    done = False
+    while not done:
+        act = np.where(rng.random(400) < p_change, rng.integers(1, 3, 400), 0)
+        new_obs, _, _, done, info = env.step(act)
+        for k in np.flatnonzero(info["outcome"] == O.EXECUTED):
+            made += 1
+            side = 2 if act[k] == 1 else 0
+            assert obs[k, O.READY] == 1.0
+            c = O.SIDE0 + side * len(O.PER_SIDE)
+            assert obs[k, c + O.EXISTS] == 1.0
+            assert obs[k, c + O.LEAD_GAP] > -1e-3 and obs[k, c + O.FOLLOW_GAP] > -1e-3
+            a_n = new_follower_accel(obs[k], side, spec)
+            assert a_n is None or a_n >= -b_safe - 1e-3
+        for k in np.flatnonzero(info["outcome"] == O.IGNORED):
+            side = 2 if act[k] == 1 else 0
+            assert obs[k, O.READY] == 0.0 or obs[k, O.SIDE0 + side * len(O.PER_SIDE)] == 0.0
+        obs = new_obs
+    assert made == info["metrics"]["lane_changes_cav"]
+
+
+def test_mean_speed_reward_by_hand():
+    before = np.zeros((2, L.N_METRICS))
+    after = before.copy()
+    h, c = L.HUMAN * L.N_PER_CLASS, L.CAV * L.N_PER_CLASS
+    after[0, [h + L.SPEED_SUM, h + L.VEH_STEPS, c + L.SPEED_SUM, c + L.VEH_STEPS]] = (
+        60.0, 3.0, 10.0, 1.0)  # four vehicles: 20, 20, 20 and 10 m/s
+    after[0, c + L.FAILURES] = 1.0
+    r = MeanSpeedReward(failure_penalty=5.0)(before, after)
+    assert r[0] == pytest.approx(70.0 / 4.0 - 5.0)
+    assert r[1] == 0.0  # an empty road
+
+
+def test_vector_run_r_is_the_single_env_seeded_s_plus_r():
+    kw = dict(scenario="discretionary", incident="stopped", max_agents=64, **SHORT)
+    vec = LaneChangeVectorEnv(num_envs=2, **kw)
+    single = LaneChangeEnv(**kw)
+    vobs, _ = vec.reset(seed=20)
+    sobs, _ = single.reset(seed=21)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        act = rng.integers(0, 3, (2, 64))
+        vobs, vr, _, _, _ = vec.step(act)
+        sobs, sr, _, _, _ = single.step(act[1])
+        assert np.array_equal(vobs[1], sobs) and vr[1] == sr
+
+
+def test_vector_env_autoresets_at_the_next_step():
+    env = LaneChangeVectorEnv("discretionary", num_envs=2, max_agents=16, horizon=2.0)
+    env.reset(seed=0)
+    steps = round(2.0 / env.run_spec.sim.dt)
+    zeros = np.zeros((2, 16), np.int64)
+    for _ in range(steps - 1):
+        assert not env.step(zeros)[3].any()
+    _, _, _, truncated, info = env.step(zeros)
+    assert truncated.all() and np.isfinite(info["final"]).all()
+    obs, reward, _, truncated, info = env.step(zeros)
+    assert not truncated.any() and (reward == 0.0).all()
+    assert (info["time"] == 0.0).all()  # back at t = 0 (after the insertion at t = 0)
+
+
+def test_gymnasium_check_env():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(LaneChangeEnv("mandatory", max_agents=32, horizon=20.0), skip_render_check=True)
+
+
+def test_pettingzoo_parallel_api():
+    from pettingzoo.test import parallel_api_test
+
+    parallel_api_test(LaneChangeParallelEnv("discretionary", penetration=0.5, horizon=30.0),
+                      num_cycles=400)
+
+
+def test_parallel_env_agents_are_the_cavs_on_the_road():
+    env = LaneChangeParallelEnv("discretionary", penetration=0.5, horizon=30.0)
+    obs, _ = env.reset(seed=5)
+    for _ in range(200):
+        obs, rew, term, trunc, info = env.step({a: 0 for a in env.agents})
+        b = env.batch
+        ids = {int(a.split("_")[1]) for a in env.agents}
+        on_road = {int(i) for i in b.slots[0, :b.n_slots[0]]}
+        assert ids == on_road and all(b.state.cls[0, i] == L.CAV for i in ids)
+        assert len(set(rew.values())) <= 1  # one team reward
+
+
+def test_state_at_views_every_field():
+    spec = scenarios.build("discretionary")
+    from neolane.controller.record import pack_run
+
+    batch = batch_of(new_state(pack_run(spec)[()], 10, L.N_METRICS), 3)
+    view = state_at(batch, 2)
+    assert view._fields == State._fields
+    for name in State._fields:
+        assert np.shares_memory(getattr(view, name), getattr(batch, name)[2]), name
+
+
+def test_bad_input_is_a_one_line_param_error():
+    spec = scenarios.build("discretionary")
+    with pytest.raises(ParamError, match=r"max_agents: must be an integer in \[1, "):
+        RunBatch(spec, 2, max_agents=0)
+    with pytest.raises(ParamError, match=r"num_envs: must be an integer"):
+        RunBatch(spec, -1)
+    b = RunBatch(spec, 2, max_agents=4)
+    b.reset([0, 1])
+    with pytest.raises(ParamError, match=r"actions: must be an integer array of shape \(2, 4\)"):
+        b.step(np.full((2, 4), 3))
