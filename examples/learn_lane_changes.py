@@ -143,7 +143,8 @@ def plot(result: dict, out: Path) -> None:
     ax.set_ylabel("mean speed of all vehicles [m/s]")
     s = result["settings"]
     ax.set_title(f"Linear lane-change policy learned by CEM (discretionary, stopped incident,\n"
-                 f"{s['inflow']:.0f} veh/h/lane, {s['penetration']:.0%} CAVs, {s['horizon']:.0f} s, "
+                 f"{s['inflow']:.0f} veh/h/lane, {s['penetration']:.0%} CAVs, "
+                 f"{s['horizon']:.0f} s, "
                  f"{s['seeds']} training seeds); held out: learned "
                  f"{result['learned_held_out']:.2f}, NEO {result['baselines_held_out']['NEO']:.2f}",
                  fontsize=9)

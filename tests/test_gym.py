@@ -167,13 +167,23 @@ def test_pettingzoo_parallel_api():
 def test_parallel_env_agents_are_the_cavs_on_the_road():
     env = LaneChangeParallelEnv("discretionary", penetration=0.5, horizon=30.0)
     obs, _ = env.reset(seed=5)
-    for _ in range(200):
+    seen = 0
+    while True:
+        previous = set(env.agents)
         obs, rew, term, trunc, info = env.step({a: 0 for a in env.agents})
         b = env.batch
+        assert set(obs) == previous | set(env.agents) and len(set(rew.values())) <= 1
+        if b.done[0]:  # the run's end: every agent on the road truncated, none left
+            assert env.agents == [] and any(trunc.values())
+            assert all(trunc[a] != term[a] for a in obs)
+            break
         ids = {int(a.split("_")[1]) for a in env.agents}
-        on_road = {int(i) for i in b.slots[0, :b.n_slots[0]]}
-        assert ids == on_road and all(b.state.cls[0, i] == L.CAV for i in ids)
-        assert len(set(rew.values())) <= 1  # one team reward
+        order, cnt = b.state.order[0], b.state.cnt[0]
+        on_road = {int(i) for ln in range(3) for i in order[ln, 1:cnt[ln] + 1]}
+        assert ids == {i for i in on_road if b.state.cls[0, i] == L.CAV}
+        assert {a for a in previous if term[a]} == {a for a in previous if a not in env.agents}
+        seen |= len(ids) > 0
+    assert seen
 
 
 def test_state_at_views_every_field():

@@ -91,14 +91,30 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     OVERRIDE_FREE: the model's) replacing the decision of an eligible vehicle, made only
     when safe by the same criterion and re-checked like every decision (neolane.gym).
     """
+    if override.shape[0] > 0:  # a policy's requests: their own compilation (no cost without)
+        return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
+                                controlled, t, bc, want, cands, out_id, out_from, out_reason,
+                                advice, wish, override, models.local_incentive, requested)
     if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
         # the paper's model: compiled with no dispatch (controller.models)
         return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, mobil.local_incentive)
+                                advice, wish, override, mobil.local_incentive, no_request)
     return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled,
                             t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                            override, models.local_incentive)
+                            override, models.local_incentive, no_request)
+
+
+@njit(cache=True, inline="always")
+def no_request(override, i):
+    """No policy: every vehicle follows its model (compiles the requests away)."""
+    return OVERRIDE_FREE
+
+
+@njit(cache=True, inline="always")
+def requested(override, i):
+    """The policy's request for vehicle i (lane_change_phase's override)."""
+    return override[i]
 
 
 @njit(cache=True)
@@ -109,18 +125,19 @@ def decisions(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, 
     none = np.zeros(0, np.int64)
     if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
         return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
-                      want, cands, advice, wish, none, mobil.local_incentive)
+                      want, cands, advice, wish, none, mobil.local_incentive, no_request)
     return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want,
-                  cands, advice, wish, none, models.local_incentive)
+                  cands, advice, wish, none, models.local_incentive, no_request)
 
 
 @njit(cache=True, inline="always")
 def decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override,
-                     local_incentive):
-    """The phase with a given model function (compiled for each one it is called with)."""
+                     local_incentive, request):
+    """The phase with given model and request functions (compiled for each pair it is
+    called with)."""
     n_cand = decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
-                    want, cands, advice, wish, override, local_incentive)
+                    want, cands, advice, wish, override, local_incentive, request)
     if n_cand == 0:
         return 0
     front_to_back(cands, n_cand, lane, x, out_id)
@@ -154,14 +171,15 @@ def _context(p, bc):
 
 @njit(cache=True, inline="always")
 def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want, cands,
-           advice, wish, override, local_incentive):
+           advice, wish, override, local_incentive, request):
     """Every eligible vehicle's decision on the state at t: want[i] = -1 / +1 for the
     better direction whose safe incentive exceeds the threshold; the deciding ids go to
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
     zone that does not move towards the ramp gets its merging advice, and the target-lane
     follower its yielding advice (controller.merging). With lc.persistence > 0 a vehicle
     changes only once the same direction has qualified at every decision for that long.
-    An override (lane_change_phase) replaces the decision, persistence aside."""
+    request(override, i): a policy's requested direction for vehicle i, replacing the
+    decision, persistence aside (lane_change_phase), or OVERRIDE_FREE."""
     nl = p.road_n_lanes
     L = p.idm_length
     idm, road, head, threshold, fail_pos = _context(p, bc)
@@ -171,7 +189,6 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
     merge_distance, merge_decel = p.lc_merge_distance, p.lc_merge_decel
     b_safe_urgent, yield_decel = p.lc_b_safe_urgent, p.lc_yield_decel
     persistence = p.lc_persistence
-    overriding = override.shape[0] > 0
     n_cand = 0
     for ln in range(nl):
         pr = 1
@@ -201,7 +218,7 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                                            b_safe_urgent)
             best = threshold
             best_dir = 0
-            req = override[i] if overriding else OVERRIDE_FREE
+            req = request(override, i)
             req_safe = False
             for d in (-1, 1):
                 tl = ln + d

@@ -394,7 +394,7 @@ def finish_run(p, s, out):
     """The run-level accumulators of an ended run in State s (once, after run_steps)."""
     t_end = s.clock[CLOCK_T_END]
     at_end = s.at_end
-    if s.ctr[CTR_DRAINING] != 0:  # the routed vehicles' outcomes after the end count; nothing else does
+    if s.ctr[CTR_DRAINING] != 0:  # the routed vehicles' outcomes after the end count, only
         for c in (HUMAN, CAV):
             for col in (EXITED_RAMP, FAILURES):
                 at_end[c * N_PER_CLASS + col] = out[c * N_PER_CLASS + col]

@@ -12,6 +12,7 @@ what became of the last step's actions, by the rows they answered, whose ids are
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from neolane.arrivals import schedule
@@ -81,8 +82,8 @@ class RunBatch:
             self.arr_t[r], self.arr_lane[r] = a.times, a.lanes
             self.arr_cls[r], self.arr_route[r] = a.classes, a.routes
             self.seeds[r] = int(seeds[r])
-        stepping.reset_runs(self.rp, self.arr_cls, self.arr_route, self.seeds, self.raw,
-                            self.state, which, self.n_slots)
+        self._call(stepping.reset_runs, self.rp, self.arr_cls, self.arr_route, self.seeds,
+                   self.raw, self.state, which, self.n_slots)
         self.final[which] = np.nan
         self.done[which] = False
         self._advance(self._keep, which)
@@ -102,12 +103,12 @@ class RunBatch:
     def _advance(self, actions: np.ndarray, which: np.ndarray) -> None:
         done = self.done.copy()
         self.acted[which] = self.slots[which]
-        stepping.step_runs(self.rp, self.cp, self.arr_t, self.arr_lane, self.seeds, self.raw,
-                           self.state, self.override, actions, which, self.view, self.obs,
-                           self.slots, self.n_slots, self.outcome, done)
+        self._call(stepping.step_runs, self.rp, self.cp, self.arr_t, self.arr_lane, self.seeds,
+                   self.raw, self.state, self.override, actions, which, self.view, self.obs,
+                   self.slots, self.n_slots, self.outcome, done)
         ended = done & ~self.done
         if ended.any():
-            stepping.finish_runs(self.rp, self.state, self.raw, ended, self.final)
+            self._call(stepping.finish_runs, self.rp, self.state, self.raw, ended, self.final)
         self.done = done
 
     def model_actions(self, cav: Weights) -> np.ndarray:
@@ -120,6 +121,16 @@ class RunBatch:
         cw = self.cp.copy()
         cw[:, CAV] = class_row(cav)
         actions = np.zeros((self.n_runs, self.max_agents), np.int64)
-        stepping.model_actions(self.rp, cw, self.seeds, self.state, self.slots, self.n_slots,
-                               actions)
+        self._call(stepping.model_actions, self.rp, cw, self.seeds, self.state, self.slots,
+                   self.n_slots, actions)
         return actions
+
+    def _call(self, compiled, *args):
+        """A compiled batch function on at most one thread per run (a parallel launch for
+        one run only costs: ~6 ms per call on a loaded 2-core machine, against 0.4 ms)."""
+        threads = numba.get_num_threads()
+        numba.set_num_threads(max(1, min(threads, self.n_runs)))
+        try:
+            return compiled(*args)
+        finally:
+            numba.set_num_threads(threads)

@@ -89,8 +89,9 @@ class LaneChangeParallelEnv(ParallelEnv):
 
     def model_actions(self, cav) -> dict:
         """{agent: action} a CAV lane-change section decides (RunBatch.model_actions)."""
-        a = self.batch.model_actions(cav)[0]
-        return {f"cav_{i}": int(a[k]) for k, i in enumerate(self.batch.slots[0, :self.batch.n_slots[0]])}
+        b = self.batch
+        a = b.model_actions(cav)[0]
+        return {f"cav_{i}": int(a[k]) for k, i in enumerate(b.slots[0, :b.n_slots[0]])}
 
     def _observe(self) -> None:
         b = self.batch

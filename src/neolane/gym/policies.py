@@ -5,8 +5,9 @@ the engine's state through the environment (``env.unwrapped.model_actions``), so
 with the same seed a run through the environment is the engine's run of that model bit
 for bit (tests/test_gym.py): MOBILPolicy is the ``human`` model (CAVs drive like the
 humans), NEOPolicy the ``neo`` model, their CAV section that of
-settings.drivers.cav_weights (as scenarios.build(model=...) makes it). With lc.persistence > 0 the run is the engine's only when the env's
-CAV model is the policy's (the persistence memory is the engine's).
+settings.drivers.cav_weights (as scenarios.build(model=...) makes it). With
+lc.persistence > 0 the run is the engine's only when the env's CAV model is the policy's
+(the persistence memory is the engine's).
 """
 
 from __future__ import annotations
