@@ -50,10 +50,11 @@ from neolane.controller.idm import idm_accel
 from neolane.controller.insertion import insert_speed
 from neolane.controller.phase import TARGET_LANE, lane_change_phase
 from neolane.layout import (
-    CAV, DISTANCE, EARLY_CHANGES, EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES,
-    GUARD, HUMAN, INCIDENT_EXIT, LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED,
-    REVERSAL_WINDOW, REVERSED, REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM, T_DRAIN,
-    T_END, VEH_STEPS, WAITING,
+    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_SPEED_SUM, DISTANCE, EARLY_CHANGES,
+    EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES, GUARD, HUMAN, INCIDENT_EXIT,
+    LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED, REVERSAL_WINDOW, REVERSED,
+    REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM, T_DRAIN, T_END, TRIP_QUANTILES,
+    TRIPS, TT_P50, TT_P50_ALL, TT_P90, TT_P90_ALL, TT_SUM, VEH_STEPS, WAITING,
 )
 from neolane.rng import STREAM_ACCEL, normal_at, stream_key
 from neolane.settings.spec import INCIDENT_KINDS
@@ -66,13 +67,14 @@ INCIDENT_STOPPED = INCIDENT_KINDS.index("stopped")
 State = namedtuple("State", (
     "x", "v", "acc", "lane", "cls", "route", "next_lc", "last_from", "last_lc", "advice",
     "wish", "want", "order", "cnt", "queue", "q_head", "q_tail", "cands", "controlled",
-    "lc_id", "lc_from", "lc_reason", "bc", "noise_key", "at_end", "ctr", "clock"))
+    "lc_id", "lc_from", "lc_reason", "bc", "noise_key", "at_end", "t_in", "trip_tt",
+    "trip_cls", "det_next", "ctr", "clock"))
 """The state of one run between steps (arrays only, so a batch stacks them): vehicles by
 id (cap = arrivals + 1 ids, then the front and back sentinels), the lanes' order lists,
 the insertion queues, the broadcast, scratch arrays of the lane-change phase, the
-accumulators at the end (a drain's snapshot), ``ctr`` (CTR_* counters) and ``clock``
-(CLOCK_* times [s])."""
-CTR_STEP, CTR_RELEASED, CTR_INCIDENT_EXITED, CTR_DRAINING, CTR_DONE = range(5)
+accumulators at the end (a drain's snapshot), the insertion times and completed trips,
+each vehicle's next detector, ``ctr`` (CTR_* counters) and ``clock`` (CLOCK_* times [s])."""
+CTR_STEP, CTR_RELEASED, CTR_INCIDENT_EXITED, CTR_DRAINING, CTR_DONE, CTR_N_TRIPS = range(6)
 CLOCK_T_END, CLOCK_T_LAST = range(2)
 
 
@@ -89,12 +91,13 @@ def state_at(b, r):
                  b.last_from[r], b.last_lc[r], b.advice[r], b.wish[r], b.want[r], b.order[r],
                  b.cnt[r], b.queue[r], b.q_head[r], b.q_tail[r], b.cands[r], b.controlled[r],
                  b.lc_id[r], b.lc_from[r], b.lc_reason[r], b.bc[r], b.noise_key[r],
-                 b.at_end[r], b.ctr[r], b.clock[r])
+                 b.at_end[r], b.t_in[r], b.trip_tt[r], b.trip_cls[r], b.det_next[r],
+                 b.ctr[r], b.clock[r])
 
 
 @njit(cache=True)
 def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec,
-                 rec_n, lcl, lcl_n):
+                 rec_n, lcl, lcl_n, det_x, det_interval, det):
     """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
 
     p: the run record (controller.record); weights: the per-class matrix
@@ -104,11 +107,25 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     (layout.LC_COLUMNS) into lcl[lcl_n[0]:]. With a drain (p.drain_steps > 0) the run goes
     on after its end until no routed vehicle is left; the accumulators are those at the
     end, except the routed vehicles' ramp exits and failures.
+
+    Trips (TRIPS, TT_SUM, DELAY_SUM, TT_P50, TT_P90) are those completed by the end: travel
+    time = exit step's end - insertion step's end [s], delay = travel time - free-flow time
+    (road length / v0 at the road end, ramp_pos / v0 at the off-ramp). Virtual loop
+    detectors at det_x (sorted positions [m] followed by +inf; every lane) accumulate into
+    det[k, d, lane, :] (layout.DET_*) each vehicle (the incident vehicle included) whose
+    front bumper passes det_x[d] (x < det_x[d] <= x') in a step before the end, k the
+    det_interval [s] it passes in (the crossing time interpolated linearly in the step), its
+    speed the step's mean (x' - x) / dt; det.shape[0] == 0: no detectors.
+
+    Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
+    sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
+    x = -inf, v = 0), so every neighbour is a plain array read: a missing leader is at
+    +inf, a missing follower at -inf, the encoding the MOBIL terms expect.
     """
     s = new_state(p, arr_t.shape[0] + 1, out.shape[0])
-    init_state(p, arr_cls, arr_route, seed, s)
-    run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n, s,
-              p.n_steps + p.drain_steps + 1, np.zeros(0, np.int64))
+    init_state(p, arr_cls, arr_route, seed, det_x, s)
+    run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n,
+              det_x, det_interval, det, s, p.n_steps + p.drain_steps + 1, np.zeros(0, np.int64))
     finish_run(p, s, out)
 
 
@@ -124,14 +141,16 @@ def new_state(p, cap, n_metrics):
                  np.empty(nl, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
                  np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
                  np.empty(BC_SPEEDS + nl), np.empty(cap, np.uint64), np.empty(n_metrics),
-                 np.empty(5, np.int64), np.empty(2))
+                 np.empty(cap), np.empty(cap), np.empty(cap, np.int64), np.empty(cap, np.int64),
+                 np.empty(6, np.int64), np.empty(2))
 
 
 @njit(cache=True)
-def init_state(p, arr_cls, arr_route, seed, s):
+def init_state(p, arr_cls, arr_route, seed, det_x, s):
     """Reset the State s to t = 0 before the first insertion (step -1): empty lanes but
     the incident vehicle (id 0), arrivals i with class arr_cls[i] and route arr_route[i]
-    as ids i + 1, the per-vehicle noise streams of ``seed``."""
+    as ids i + 1, the per-vehicle noise streams of ``seed``, the detectors det_x
+    (simulate_run) ahead of every vehicle."""
     cap = s.x.shape[0] - 2
     front = cap
     back = cap + 1
@@ -159,6 +178,8 @@ def init_state(p, arr_cls, arr_route, seed, s):
     for i in range(cap):  # per-vehicle noise stream (rng.py)
         s.noise_key[i] = stream_key(seed, STREAM_ACCEL, i)
     s.at_end[:] = 0.0  # the accumulators at the end, kept through a drain
+    s.t_in[:] = 0.0  # insertion time [s]
+    s.det_next[:] = 0  # the index in det_x of each vehicle's next detector
     for i in range(arr_cls.shape[0]):
         s.cls[i + 1] = arr_cls[i]
         s.route[i + 1] = arr_route[i]
@@ -170,6 +191,8 @@ def init_state(p, arr_cls, arr_route, seed, s):
         s.order[p.incident_lane, 1] = 0
         s.order[p.incident_lane, 2] = back
         s.cnt[p.incident_lane] = 1
+        while det_x[s.det_next[0]] <= s.x[0]:
+            s.det_next[0] += 1
     s.ctr[:] = 0
     s.ctr[CTR_STEP] = -1
     s.clock[CLOCK_T_END] = p.n_steps * p.sim_dt
@@ -177,8 +200,8 @@ def init_state(p, arr_cls, arr_route, seed, s):
 
 
 @njit(cache=True)
-def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n, s,
-              n_run, override):
+def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n, det_x,
+              det_interval, det, s, n_run, override):
     """Advance the run in State s by up to n_run steps (fewer when it ends); returns True
     once the run has ended. Arguments as in simulate_run; override: the lane-change
     phase's per-vehicle override (controller.phase; length 0: none)."""
@@ -191,6 +214,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     controlled, lc_id, lc_from, lc_reason, bc = (s.controlled, s.lc_id, s.lc_from, s.lc_reason,
                                                  s.bc)
     noise_key, at_end, ctr = s.noise_key, s.at_end, s.ctr
+    t_in, trip_tt, trip_cls, det_next = s.t_in, s.trip_tt, s.trip_cls, s.det_next
     n_arr = arr_t.shape[0]
     nl = p.road_n_lanes
     back = x.shape[0] - 1
@@ -204,8 +228,12 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     ramp_pos = p.road_ramp_pos
     fail_pos = p.road_ramp_pos - p.road_fail_offset
     noise_scale = math.sqrt(dt) * p.idm_accel_noise  # the noise is sqrt(dt) * sigma * N(0, 1)
+    free_end = p.road_length / v0  # free-flow travel times [s]
+    free_ramp = p.road_ramp_pos / v0
+    detecting = det.shape[0] > 0
     merging = p.lc_merge_distance > 0.0  # only then is any advice given
     released = ctr[CTR_RELEASED]
+    n_trips = ctr[CTR_N_TRIPS]
     incident_exited = ctr[CTR_INCIDENT_EXITED] != 0
     draining = ctr[CTR_DRAINING] != 0
     t_end = s.clock[CLOCK_T_END]
@@ -290,6 +318,16 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                         out[col + VEH_STEPS] += 1.0
                         if vn < SLOW_SPEED:
                             out[col + SLOW_TIME] += dt
+                    if detecting and not draining and xn >= det_x[det_next[i]]:
+                        vs = (xn - xi) / dt
+                        while xn >= det_x[det_next[i]]:
+                            d = det_next[i]
+                            k = min(int((t + dt * (det_x[d] - xi) / (xn - xi)) / det_interval),
+                                    det.shape[0] - 1)
+                            det[k, d, ln, DET_COUNT] += 1.0
+                            det[k, d, ln, DET_SPEED_SUM] += vs
+                            det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
+                            det_next[i] = d + 1
                     x_lead_old = xi
                     v_lead_old = vi
                     x_lead_new = xn
@@ -304,11 +342,17 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                         else:
                             out[cls[i] * N_PER_CLASS + EXITED_END] += 1.0
                             out[cls[i] * N_PER_CLASS + DISTANCE] += xn
+                            if not draining:
+                                n_trips = add_trip(out, cls[i], t_new - t_in[i], free_end,
+                                                   trip_tt, trip_cls, n_trips)
                         continue
                     if route[i] == RAMP:
                         if ln == TARGET_LANE and xn >= ramp_pos:
                             out[cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
                             out[cls[i] * N_PER_CLASS + DISTANCE] += xn
+                            if not draining:
+                                n_trips = add_trip(out, cls[i], t_new - t_in[i], free_ramp,
+                                                   trip_tt, trip_cls, n_trips)
                             continue
                         if ln != TARGET_LANE and xn >= fail_pos:
                             route[i] = FAILED
@@ -340,6 +384,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
             order[ln, cnt[ln]] = i
             order[ln, cnt[ln] + 1] = back
             next_lc[i] = t_new + p.lc_insert_hold
+            t_in[i] = t_new
             out[cls[i] * N_PER_CLASS + ENTERED] += 1.0
             if route[i] == RAMP:
                 out[cls[i] * N_PER_CLASS + ROUTED] += 1.0
@@ -381,6 +426,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
 
     ctr[CTR_STEP] = stop
     ctr[CTR_RELEASED] = released
+    ctr[CTR_N_TRIPS] = n_trips
     ctr[CTR_INCIDENT_EXITED] = 1 if incident_exited else 0
     ctr[CTR_DRAINING] = 1 if draining else 0
     ctr[CTR_DONE] = 1 if done else 0
@@ -408,6 +454,38 @@ def finish_run(p, s, out):
     out[RELEASED] = s.ctr[CTR_RELEASED]
     out[WAITING] = waiting
     out[INCIDENT_EXIT] = 1.0 if s.ctr[CTR_INCIDENT_EXITED] != 0 else 0.0
+    n_trips = s.ctr[CTR_N_TRIPS]
+    trip_quantiles(s.trip_tt[:n_trips], s.trip_cls[:n_trips], out)
+
+
+@njit(cache=True)
+def add_trip(out, c, tt, free, trip_tt, trip_cls, n):
+    """Count a completed trip of class c (travel time tt, free-flow time free [s]) and keep
+    its travel time at trip_tt[n]; returns n + 1."""
+    out[c * N_PER_CLASS + TRIPS] += 1.0
+    out[c * N_PER_CLASS + TT_SUM] += tt
+    out[c * N_PER_CLASS + DELAY_SUM] += tt - free
+    trip_tt[n] = tt
+    trip_cls[n] = c
+    return n + 1
+
+
+@njit(cache=True)
+def trip_quantiles(tt, cls, out):
+    """TT_P50 and TT_P90 per class and of all trips (layout.TRIP_QUANTILES: order
+    statistics interpolated at rank q (n - 1)); 0 where a group has no trip."""
+    for c in (HUMAN, CAV, -1):
+        s = np.sort(tt if c < 0 else tt[cls == c])
+        cols = (TT_P50_ALL, TT_P90_ALL) if c < 0 else (c * N_PER_CLASS + TT_P50,
+                                                      c * N_PER_CLASS + TT_P90)
+        for j in range(2):
+            if s.shape[0] == 0:
+                out[cols[j]] = 0.0
+                continue
+            h = TRIP_QUANTILES[j] * (s.shape[0] - 1)
+            lo = int(math.floor(h))
+            hi = min(lo + 1, s.shape[0] - 1)
+            out[cols[j]] = s[lo] + (h - lo) * (s[hi] - s[lo])
 
 
 @njit(cache=True)
@@ -431,6 +509,9 @@ def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr, seeds, out):
         rec = np.zeros((0, 8))
         lcl = np.zeros((0, 6))
         counter = np.zeros(1, np.int64)
+        no_detectors = np.full(1, INF)
+        det = np.zeros((0, 1, 1, 3))
         n = n_arr[r]
         simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
-                     arr_route[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter)
+                     arr_route[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter,
+                     no_detectors, 1.0, det)
