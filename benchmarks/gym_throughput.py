@@ -8,8 +8,8 @@ A CAV decision is one agent's action consumed by a step (one CAV on the road, an
 those whose decision is taken at that step, the cooldown over, are counted apart as
 "ready"). The vector env steps the paper's discretionary scenario (stopped incident,
 1200 veh/h/lane, 20% CAVs) with uniformly random actions, timed after a warm-up of
-steps-to-steady state (the road filled); the engine alone runs the same batch of 1200 s
-runs. highway-v0 (pip install 'neolane[bench]') runs with its default configuration
+150 s (the road filled, the queue at the incident formed); the engine alone runs 32 runs
+of 1200 s of the same scenario. highway-v0 (pip install 'neolane[bench]') runs with its default configuration
 (50 vehicles, 15 Hz simulation, one action per second), random actions.
 """
 
@@ -60,7 +60,7 @@ def engine_rate(batch: int) -> float:
     spec = scenarios.build("discretionary", "stopped", **SETTINGS)
     engine.simulate([spec], [0])
     t0 = time.perf_counter()
-    raw = engine.simulate([spec] * batch, list(range(batch)))
+    raw = engine.simulate([spec] * batch, list(range(batch)))  # 1200 s runs
     wall = time.perf_counter() - t0
     cols = [L.HUMAN * L.N_PER_CLASS + L.VEH_STEPS, L.CAV * L.N_PER_CLASS + L.VEH_STEPS]
     return float(raw[:, cols].sum()) / wall
@@ -102,7 +102,7 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, python "
           f"{platform.python_version()}, numba {numba.__version__}, one thread")
     vec = vector_env_rate(args.batch, args.steps, args.warmup)
-    eng = engine_rate(args.batch)
+    eng = engine_rate(min(args.batch, 32))
     hw = highway_rate(args.highway_steps)
     result = {"vector_env": vec, "engine_vehicle_steps_per_s": eng, "highway_v0": hw}
     print(json.dumps(result, indent=2))
