@@ -12,7 +12,8 @@ numbers: one vector-env batch of population x seeds runs per generation), and re
 Gaussian to the best quarter. Fitness: the mean per-step reward, the mean speed of all
 vehicles [m/s] (gym.reward.MeanSpeedReward). Baselines on the same seeds: MOBILPolicy
 (CAVs drive as humans) and NEOPolicy. The final mean policy is also scored on held-out
-seeds. Scenario: discretionary, stopped incident, 1400 veh/h/lane, 20% CAVs.
+seeds. Scenario: discretionary, stopped incident, 1400 veh/h/lane, 20% CAVs. Writes the
+figure and its numbers (the same name, .json).
 """
 
 from __future__ import annotations
@@ -73,9 +74,16 @@ def episode_return(env, act, seeds) -> np.ndarray:
     return total / steps
 
 
+def interval(values) -> list[float]:
+    """[mean, half-width of the 95% confidence interval (normal approximation)]."""
+    v = np.asarray(values, float)
+    return [float(v.mean()), float(1.96 * v.std(ddof=1) / np.sqrt(len(v)))]
+
+
 def baselines(spec, seeds) -> dict:
+    """{policy: [mean, 95% half-width]} of the scripted policies on ``seeds``."""
     env = LaneChangeVectorEnv(spec=spec, num_envs=len(seeds), max_agents=K)
-    return {name: float(episode_return(env, policy(env), seeds).mean())
+    return {name: interval(episode_return(env, policy(env), seeds))
             for name, policy in (("MOBIL", MOBILPolicy), ("NEO", NEOPolicy))}
 
 
@@ -103,22 +111,25 @@ def main() -> None:
         theta = np.repeat(pop, args.seeds, axis=0)
         ret = episode_return(env, lambda obs: linear_actions(theta, obs, scale),
                              np.tile(train, args.population))
-        fitness = ret.reshape(args.population, args.seeds).mean(axis=1)
+        per_seed = ret.reshape(args.population, args.seeds)
+        fitness = per_seed.mean(axis=1)
         elite = pop[np.argsort(fitness)[-n_elite:]]
         mean, std = elite.mean(axis=0), elite.std(axis=0) + 0.05
-        history.append({"generation": g, "best": float(fitness.max()),
+        history.append({"generation": g, "best": interval(per_seed[fitness.argmax()]),
                         "mean": float(fitness.mean()), "elapsed_s": time.perf_counter() - t0})
     base_train = baselines(spec, train)
     base_held = baselines(spec, held_out)
     env_held = LaneChangeVectorEnv(spec=spec, num_envs=len(held_out), max_agents=K)
     final = np.repeat(mean[None], len(held_out), axis=0)
-    learned_held = float(episode_return(env_held, lambda obs: linear_actions(final, obs, scale),
-                                        held_out).mean())
+    learned_held = interval(episode_return(env_held, lambda obs: linear_actions(final, obs, scale),
+                                           held_out))
     result = {"history": history, "baselines_train": base_train,
               "baselines_held_out": base_held, "learned_held_out": learned_held,
               "settings": {**SETTINGS, "horizon": args.horizon, "population": args.population,
                            "seeds": args.seeds}}
     print(json.dumps(result, indent=2))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     plot(result, args.out)
 
 
@@ -132,22 +143,29 @@ def plot(result: dict, out: Path) -> None:
     gens = [r["generation"] + 1 for r in h]
     colours = {"MOBIL": "#0072B2", "NEO": "#D55E00", "best": "#009E73", "mean": "#CC79A7"}
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    ax.plot(gens, [r["best"] for r in h], "o-", color=colours["best"],
-            label="CEM: best candidate")
+    best = np.array([r["best"] for r in h])
+    ax.errorbar(gens, best[:, 0], yerr=best[:, 1], fmt="o-", capsize=3,
+                color=colours["best"], label="CEM: best candidate (95% CI over seeds)")
     ax.plot(gens, [r["mean"] for r in h], "s--", color=colours["mean"],
             label="CEM: population mean")
     for name in ("MOBIL", "NEO"):
-        ax.axhline(result["baselines_train"][name], color=colours[name], lw=1.5,
-                   label=f"{name} policy")
+        m, hw = result["baselines_train"][name]
+        ax.axhline(m, color=colours[name], lw=1.5, label=f"{name} policy (95% CI band)")
+        ax.axhspan(m - hw, m + hw, color=colours[name], alpha=0.12)
+    x_held = gens[-1] + 1.5  # held-out seeds, right of the curve
+    held = [("learned", result["learned_held_out"])] + list(result["baselines_held_out"].items())
+    for dx, (name, (m, hw)) in zip((-0.3, 0.0, 0.3), held):
+        ax.errorbar([x_held + dx], [m], yerr=[hw], fmt="D", capsize=3,
+                    color=colours["best" if name == "learned" else name])
+    ax.annotate("held-out seeds:\nlearned, MOBIL, NEO", (x_held, ax.get_ylim()[0]),
+                ha="center", va="bottom", fontsize=7)
     ax.set_xlabel("generation")
     ax.set_ylabel("mean speed of all vehicles [m/s]")
     s = result["settings"]
     ax.set_title(f"Linear lane-change policy learned by CEM (discretionary, stopped incident,\n"
                  f"{s['inflow']:.0f} veh/h/lane, {s['penetration']:.0%} CAVs, "
                  f"{s['horizon']:.0f} s, "
-                 f"{s['seeds']} training seeds); held out: learned "
-                 f"{result['learned_held_out']:.2f}, NEO {result['baselines_held_out']['NEO']:.2f}",
-                 fontsize=9)
+                 f"{s['seeds']} training seeds, population {s['population']})", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()

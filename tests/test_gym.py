@@ -127,8 +127,9 @@ def test_vector_run_r_is_the_single_env_seeded_s_plus_r():
     kw = dict(scenario="discretionary", incident="stopped", max_agents=64, **SHORT)
     vec = LaneChangeVectorEnv(num_envs=2, **kw)
     single = LaneChangeEnv(**kw)
-    vobs, _ = vec.reset(seed=20)
     sobs, _ = single.reset(seed=21)
+    assert np.array_equal(vec.reset(seed=20)[0][1], sobs)  # int seed s: run r gets s + r
+    vobs, _ = vec.reset(seed=[99, 21])  # or one seed per run
     rng = np.random.default_rng(0)
     for _ in range(300):
         act = rng.integers(0, 3, (2, 64))

@@ -16,6 +16,7 @@ from neolane.engine.kernel import CTR_STEP
 from neolane.gym.batch import RunBatch
 from neolane.gym.common import make_spec, run_spaces
 from neolane.gym.reward import MeanSpeedReward
+from neolane.settings import ParamError
 
 
 class LaneChangeVectorEnv(VectorEnv):
@@ -42,7 +43,10 @@ class LaneChangeVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, bool)
 
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
+        """seed: None (drawn), an int s (run r gets s + r) or one int per run; the env's
+        generator (the autoresets' seeds) is seeded with s or the first of the list."""
+        listed = seed is not None and not isinstance(seed, (int, np.integer))
+        super().reset(seed=int(seed[0]) if listed else seed)
         n = self.num_envs
         if seed is None:
             seeds = self.np_random.integers(2**31, size=n)
@@ -50,6 +54,8 @@ class LaneChangeVectorEnv(VectorEnv):
             seeds = np.arange(n) + int(seed)
         else:
             seeds = np.asarray(seed, np.int64)
+            if seeds.shape != (n,):
+                raise ParamError(f"seed: must be None, an integer or {n} integers")
         self.batch.reset(seeds)
         self._autoreset[:] = False
         return self._obs(), self._info(np.zeros(n, bool))
