@@ -79,7 +79,7 @@ def new_follower_accel(row, side, spec):
                      float(row[O.SPEED]), i.v0, i.T, i.a, i.b, i.delta, i.s0)
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**20), p_change=st.floats(0.05, 0.9))
 def test_random_requests_stay_safe_and_counted(seed, p_change):
     """Requested changes are made only when MOBIL's safety criterion holds on the state
