@@ -8,6 +8,7 @@ for safety against the lanes as already changed. Works on the engine's lane layo
 sentinel (x = +inf) and a back sentinel (x = -inf, v = 0).
 """
 
+import numpy as np
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
@@ -25,6 +26,8 @@ from neolane.controller.registry import MOBIL
 
 TARGET_LANE = 0
 """The off-ramp is reached from lane 0."""
+OVERRIDE_FREE = 2
+"""An ``override`` entry leaving the vehicle's decision to its class's model."""
 
 
 @njit(cache=True)
@@ -72,7 +75,7 @@ def front_to_back(ids, n, lane, x, scratch):
 
 @njit(cache=True)
 def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
-                      bc, want, cands, out_id, out_from, out_reason, advice, wish):
+                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override):
     """Decide and apply this step's lane changes; returns how many were applied.
 
     p: the run record (controller.record); weights: the per-class matrix (WEIGHT_COLUMNS);
@@ -85,24 +88,58 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     the decisions' acceleration caps (merging, yielding: controller.merging) are lowered in
     place; the longitudinal update applies and resets them. wish [ids, 2]: each vehicle's
     wanted direction and since when [s] (lc.persistence, keep_right_time), updated in place.
+    override (by id, or length 0: none): a policy's requested direction (-1 right, 0 keep,
+    +1 left; OVERRIDE_FREE: the model's) replacing the decision of an eligible vehicle,
+    made only when safe by the same criterion and re-checked like every decision
+    (neolane.gym).
     """
+    if override.shape[0] > 0:  # a policy's requests: their own compilation (no cost without)
+        return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
+                                controlled, t, bc, want, cands, out_id, out_from, out_reason,
+                                advice, wish, override, models.local_incentive, requested)
     if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
         # the paper's model: compiled with no dispatch (controller.models)
         return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, mobil.local_incentive)
+                                advice, wish, override, mobil.local_incentive, no_request)
     return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled,
                             t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                            models.local_incentive)
+                            override, models.local_incentive, no_request)
+
+
+@njit(cache=True, inline="always")
+def no_request(override, i):
+    """No policy: every vehicle follows its model (compiles the requests away)."""
+    return OVERRIDE_FREE
+
+
+@njit(cache=True, inline="always")
+def requested(override, i):
+    """The policy's request for vehicle i (lane_change_phase's override)."""
+    return override[i]
+
+
+@njit(cache=True)
+def decisions(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want,
+              cands, advice, wish):
+    """The decisions alone (decide: want, cands; returns their number), with the model
+    dispatch of lane_change_phase; what a scripted policy asks of a model (neolane.gym)."""
+    none = np.zeros(0, np.int64)
+    if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
+        return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
+                      want, cands, advice, wish, none, mobil.local_incentive, no_request)
+    return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want,
+                  cands, advice, wish, none, models.local_incentive, no_request)
 
 
 @njit(cache=True, inline="always")
 def decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
-                     bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                     local_incentive):
-    """The phase with a given model function (compiled for each one it is called with)."""
+                     bc, want, cands, out_id, out_from, out_reason, advice, wish, override,
+                     local_incentive, request):
+    """The phase with given model and request functions (compiled for each pair it is
+    called with)."""
     n_cand = decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
-                    want, cands, advice, wish, local_incentive)
+                    want, cands, advice, wish, override, local_incentive, request)
     if n_cand == 0:
         return 0
     front_to_back(cands, n_cand, lane, x, out_id)
@@ -136,14 +173,16 @@ def _context(p, bc):
 
 @njit(cache=True, inline="always")
 def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want, cands,
-           advice, wish, local_incentive):
+           advice, wish, override, local_incentive, request):
     """Every eligible vehicle's decision on the state at t: want[i] = -1 / +1 for the
     better direction whose safe incentive exceeds the threshold; the deciding ids go to
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
     zone that does not move towards the ramp gets its merging advice, and the target-lane
     follower its yielding advice (controller.merging). With lc.persistence > 0 a vehicle
     changes only once the same direction has qualified at every decision for that long;
-    a keep-right change also waits for its model's dwell (keep_right.dwell)."""
+    a keep-right change also waits for its model's dwell (keep_right.dwell).
+    request(override, i): a policy's requested direction for vehicle i, replacing the
+    decision, persistence and dwell aside (lane_change_phase), or OVERRIDE_FREE."""
     nl = p.road_n_lanes
     L = p.idm_length
     idm, road, head, threshold, fail_pos = _context(p, bc)
@@ -184,6 +223,8 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                                            b_safe_urgent)
             best = threshold
             best_dir = 0
+            req = request(override, i)
+            req_safe = False
             for d in (-1, 1):
                 tl = ln + d
                 if tl < 0 or tl >= nl:
@@ -199,6 +240,8 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                 if safe and g > best:
                     best = g
                     best_dir = d
+                if d == req:
+                    req_safe = safe
             if track_wish:
                 if best_dir == 0 or wish[i, 0] != best_dir:
                     wish[i, 0] = best_dir
@@ -208,6 +251,8 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                     need = max(need, models.dwell(best_dir, best, threshold, w))
                 if t - wish[i, 1] < need - 1e-9:
                     best_dir = 0
+            if req != OVERRIDE_FREE:
+                best_dir = req if req_safe else 0
             if in_zone and best_dir != -1 and xi >= fail_pos - merge_distance:
                 lead2 = order[ln - 1, pr - 1]  # towards the ramp (TARGET_LANE = 0)
                 fol2 = order[ln - 1, pr]
