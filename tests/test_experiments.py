@@ -69,7 +69,10 @@ def test_store_ignores_duplicates_and_exports(tmp_path):
     assert sorted(exported) == sorted(r.key for r in runs)
 
 
-def _sweep_file(tmp_path, n_inflows=12, runs=12):
+def _sweep_file(tmp_path, n_inflows=12, runs=36):
+    """A sweep of n_inflows x runs stopped-incident runs of 600 s: a few seconds of work
+    after its first commit even on an idle machine, so that a signal sent then finds it
+    still running (with 12 runs per inflow it could finish first on a loaded machine)."""
     cfg = tmp_path / "big.toml"
     inflows = ", ".join(str(800 + 50 * i) for i in range(n_inflows))
     cfg.write_text(f'name = "big"\nruns = {runs}\n[base]\nscenario = "discretionary"\n'
