@@ -40,6 +40,8 @@ def other_value(s: Setting, spec: RunSpec):
         return 600.0
     if s.key == "lc.b_safe":
         return 3.0  # b_safe_urgent must stay >= b_safe
+    if s.key == "idm.insert_decel":
+        return 3.0  # a deceleration in (0, 20] m/s2
     if current is None:
         return 50.0
     if s.key in ("sim.dt", "detection.period"):

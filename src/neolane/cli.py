@@ -1,4 +1,5 @@
-"""Command line: ``neolane run | reproduce | sweep | results``.
+"""Command line: ``neolane run | reproduce | sweep | results | ablations | sensitivity |
+report``.
 
 Bad input (unknown scenario or field, a value out of range, an output that cannot be
 written, a file that is not a neolane store) prints one line naming the problem and exits
@@ -131,6 +132,28 @@ def _add_experiment_parsers(sub) -> None:
     p.add_argument("--preset", default="paper", choices=PRESETS,
                    help="parameter preset of every run (neolane presets; default: paper)")
     _add_execution_options(p)
+    for study, about in (("ablations", "NEO with each of its components removed or "
+                          "re-weighted (experiments.ablations; default 100 runs per point)"),
+                         ("sensitivity", "one choice the paper leaves open at a time "
+                          "(the sweep files of experiments/sweeps; default 30 runs)")):
+        p = sub.add_parser(study, help=f"check the paper's findings under {about}",
+                           description=f"Run the paper's findings under {about} into "
+                           "OUT/results.duckdb (resumable, shared with `neolane reproduce "
+                           f"--out OUT`), then write OUT/{study}.md.")
+        p.add_argument("--preset", default="paper", choices=PRESETS,
+                       help="parameter preset the rows vary around (default: paper)")
+        p.add_argument("--runs", type=int, default=None,
+                       help=f"runs (seeds) per point (at most {MAX_SEEDS:,})")
+        p.add_argument("--out", default="results", help="output folder (default: results/)")
+        _add_execution_options(p)
+    p = sub.add_parser("report", help="write reproduction.md, ablations.md, sensitivity.md "
+                       "from preset folders",
+                       description="Write reproduction.md (the presets side by side), "
+                                   "ablations.md and sensitivity.md, with their figures, "
+                                   "from the folders of `neolane reproduce/ablations/"
+                                   "sensitivity --out DIR`, one folder per preset.")
+    p.add_argument("folders", nargs="+", metavar="DIR")
+    p.add_argument("--out", default="docs", help="output folder (default: docs/)")
     sub.add_parser("presets", help="list the parameter presets",
                    description="List the parameter presets shipped with neolane "
                                "(--preset NAME, preset = \"NAME\" in config and sweep files) "
@@ -437,6 +460,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from neolane.experiments.figures import FIGURES
     from neolane.experiments.report import write
     from neolane.experiments.store import Store
+    from neolane.experiments.variations import write_study_file as record_study
 
     if not 1 <= args.runs <= MAX_SEEDS:
         raise ParamError(f"runs: must be an integer in [1, {MAX_SEEDS}], got {args.runs}")
@@ -461,6 +485,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     with Store(store_path) as store:
         table = store.table(keys)
         store.export(out / "runs.csv", keys)
+    record_study(out, "reproduce", args.preset, args.runs, horizon=args.horizon)
     res = paper.Results(table)
     figures = {name: FIGURES[name](res, out) for name in chosen}
     report = write(out, res, figures, args.runs, time.perf_counter() - t0)
@@ -496,6 +521,39 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     note = f" (and {others} runs of other grids)" if others > 0 else ""
     print(f"{len(runs)} runs ({n} simulated now); store: {store_path}{note}; "
           f"table of this sweep: {csv}")
+    return 0
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    """``neolane ablations | sensitivity``: a study's rows into a preset's folder."""
+    from neolane.experiments import pages, studies
+
+    runs, n_runs = studies.runs(args.command, args.preset, args.runs)
+    out = Path(args.out)
+    _check_out_folder(out, [f"{args.command}.md", f"{args.command}.json"])
+    n = _execute(runs, out / studies.STORE, args)
+    studies.record(out, args.command, args.preset, n_runs)
+    page = pages.write_pages([out], out, f"neolane {args.command} --preset {args.preset} "
+                             f"--runs {n_runs} --out {out}", only=args.command)
+    print(f"{len(runs)} runs of the {args.command} of the preset {args.preset} ({n} simulated "
+          f"now, {len(runs) - n} already stored); page: {', '.join(map(str, page))}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """``neolane report DIR... --out DOCS``: the pages of the studies in preset folders."""
+    from neolane.experiments import pages
+
+    folders = [Path(f) for f in args.folders]
+    for f in folders:
+        if not f.is_dir():
+            raise OutputError(f"folders: {f} is not a directory")
+    written = pages.write_pages(folders, Path(args.out), "neolane report "
+                                + " ".join(args.folders) + f" --out {args.out}")
+    if not written:
+        raise ParamError("folders: no study found (run neolane reproduce, ablations or "
+                         "sensitivity --out DIR first)")
+    print("wrote " + ", ".join(map(str, written)))
     return 0
 
 
@@ -538,7 +596,8 @@ def _closed_stdout() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``neolane`` console script."""
     commands = {"run": cmd_run, "reproduce": cmd_reproduce, "sweep": cmd_sweep,
-                "results": cmd_results, "presets": cmd_presets}
+                "results": cmd_results, "presets": cmd_presets, "ablations": cmd_study,
+                "sensitivity": cmd_study, "report": cmd_report}
     warnings.formatwarning = lambda message, *_, **__: f"neolane: warning: {message}\n"
     try:
         args = build_parser().parse_args(argv)

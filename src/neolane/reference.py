@@ -473,7 +473,9 @@ def wanted_direction(spec: RunSpec, lanes: list[list[Vehicle]], veh: Vehicle,
 def insertion_speed(lane: list[Vehicle], p: IDMParams) -> float | None:
     """Speed [m/s] at which a vehicle enters a lane at x = 0: v0 in an empty lane, else
     the largest of v0, v0 - 0.5, ..., 0 at which IDM behind the lane's last vehicle gives
-    an acceleration >= -b; None (wait) when the gap is below s0 or no speed qualifies."""
+    an acceleration >= -insert_decel (none: -b); None (wait) when the gap is below s0 or
+    no speed qualifies."""
+    limit = p.b if p.insert_decel is None else p.insert_decel
     if not lane:
         return p.v0
     last = lane[-1]
@@ -483,7 +485,7 @@ def insertion_speed(lane: list[Vehicle], p: IDMParams) -> float | None:
     m = 0
     while True:
         speed = max(0.0, p.v0 - m * INSERT_SPEED_STEP)
-        if idm(gap, speed, last.v, p) >= -p.b:
+        if idm(gap, speed, last.v, p) >= -limit:
             return speed
         if speed == 0.0:
             return None
@@ -623,7 +625,8 @@ class _Run:
                     if veh.vid in self.advice:
                         acc = min(acc, self.advice.pop(veh.vid))
                     if veh.cls != INCIDENT and p.accel_noise > 0.0:
-                        acc += (math.sqrt(dt) * p.accel_noise
+                        scale = math.sqrt(dt) if p.noise_scaling == "sqrt-dt" else 1.0
+                        acc += (scale * p.accel_noise
                                 * normal_py(self.seed, STREAM_ACCEL, veh.vid, step))
                     x_new, v_new = ballistic(x, v, acc, dt)
                     if leader_new is not None and x_new > leader_new[0] - p.length:

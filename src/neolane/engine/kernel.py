@@ -116,7 +116,8 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     lc_from = np.empty(cap, np.int64)
     lc_reason = np.empty(cap, np.int64)
     bc = np.zeros(BC_SPEEDS + nl)
-    noise_scale = math.sqrt(dt) * p.idm_accel_noise  # the noise is sqrt(dt) * sigma * N(0, 1)
+    # the noise is sqrt(dt) * sigma * N(0, 1), or sigma * N(0, 1) (idm.noise_scaling)
+    noise_scale = (math.sqrt(dt) if p.idm_noise_scaling == 0 else 1.0) * p.idm_accel_noise
     noise_key = np.empty(cap, np.uint64)  # per-vehicle noise stream (rng.py)
     for i in range(cap):
         noise_key[i] = stream_key(seed, STREAM_ACCEL, i)

@@ -15,6 +15,9 @@ only through the models' different lane changes. Failure rates are ratios of sum
 
 from __future__ import annotations
 
+import itertools
+from dataclasses import dataclass
+
 from neolane.experiments.grid import Run, make_run, unique
 from neolane.metrics import mean_ci
 
@@ -33,6 +36,29 @@ BASELINE = {"model": "human", "lambda_p": 0.0}
 MANDATORY_NEO = {"model": "neo", "lambda_p": 0.0}
 
 
+@dataclass(frozen=True)
+class Design:
+    """The values an experiment's grid runs over: inflows [veh/h/lane], penetration rates,
+    incidents, the broadcast-noise pairs (sigma_x [m], sigma_v [m/s]) of the detection
+    experiment, and the horizon. FULL is the paper's; the ablation and sensitivity studies run the
+    same experiments on a smaller design that holds every value their verdicts read."""
+
+    inflows: tuple = INFLOWS
+    penetrations: tuple = PENETRATIONS
+    incidents: tuple = INCIDENTS
+    noise: tuple = tuple(itertools.product(SIGMA_X, SIGMA_V))
+    horizon: float | None = None
+    """Simulated time of every run [s] (None: the scenario's, 1200 s; shorter for tests)."""
+
+    @property
+    def worst_noise(self) -> tuple[float, float]:
+        """The largest (sigma_x, sigma_v) of the design."""
+        return max(sx for sx, _ in self.noise), max(sv for _, sv in self.noise)
+
+
+FULL = Design()
+
+
 def _disc(incident, inflow, pen, model, sx=0.0, sv=0.0):
     return {"scenario": "discretionary", "incident": incident, "inflow": inflow,
             "penetration": pen, **model, "sigma_x": sx, "sigma_v": sv}
@@ -43,38 +69,38 @@ def _mand(inflow, pen, model, sx=0.0, sv=0.0):
             "sigma_x": sx, "sigma_v": sv}
 
 
-def _params() -> list[dict]:
+def _params(d: Design) -> list[dict]:
     """Fig. 1: the CAV models at penetration 0.2, both incidents, every inflow."""
-    return [_disc(inc, q, BASE_PENETRATION, m) for inc in INCIDENTS for q in INFLOWS
+    return [_disc(inc, q, BASE_PENETRATION, m) for inc in d.incidents for q in d.inflows
             for m in (BASELINE, *CAV_MODELS.values())]
 
 
-def _penetration() -> list[dict]:
+def _penetration(d: Design) -> list[dict]:
     """Fig. 2: the CAV models over the penetration rates."""
-    return [_disc(inc, q, p, m) for inc in INCIDENTS for q in INFLOWS for p in PENETRATIONS
-            for m in (BASELINE, *CAV_MODELS.values())]
+    return [_disc(inc, q, p, m) for inc in d.incidents for q in d.inflows
+            for p in d.penetrations for m in (BASELINE, *CAV_MODELS.values())]
 
 
-def _mandatory() -> list[dict]:
+def _mandatory(d: Design) -> list[dict]:
     """Fig. 3: NEO (lambda_p = 0) against humans in the off-ramp task, and the reference
     without the slow vehicle (humans only): the failures the incident does not cause."""
-    reference = [{**_mand(q, BASE_PENETRATION, BASELINE), "incident": "none"} for q in INFLOWS]
-    return [_mand(q, p, m) for q in INFLOWS for p in PENETRATIONS
+    reference = [{**_mand(q, BASE_PENETRATION, BASELINE), "incident": "none"}
+                 for q in d.inflows]
+    return [_mand(q, p, m) for q in d.inflows for p in d.penetrations
             for m in (BASELINE, MANDATORY_NEO)] + reference
 
 
-def _detection() -> list[dict]:
+def _detection(d: Design) -> list[dict]:
     """Fig. 4: NEO under broadcast noise (sigma_x, sigma_v) in both tasks."""
     neo = CAV_MODELS["NEO (λp = 1)"]
     out = []
-    for sx in SIGMA_X:
-        for sv in SIGMA_V:
-            for q in INFLOWS:
-                for inc in INCIDENTS:
-                    out.append(_disc(inc, q, BASE_PENETRATION, neo, sx, sv))
-                out.append(_mand(q, BASE_PENETRATION, MANDATORY_NEO, sx, sv))
-    for q in INFLOWS:  # baselines: noise does not touch human drivers
-        for inc in INCIDENTS:
+    for sx, sv in d.noise:
+        for q in d.inflows:
+            for inc in d.incidents:
+                out.append(_disc(inc, q, BASE_PENETRATION, neo, sx, sv))
+            out.append(_mand(q, BASE_PENETRATION, MANDATORY_NEO, sx, sv))
+    for q in d.inflows:  # baselines: noise does not touch human drivers
+        for inc in d.incidents:
             out.append(_disc(inc, q, BASE_PENETRATION, BASELINE))
         out.append(_mand(q, BASE_PENETRATION, BASELINE))
     return out
@@ -85,20 +111,21 @@ EXPERIMENTS = {"params": _params, "penetration": _penetration, "mandatory": _man
 """The paper's experiments (Numerical Results): name -> the settings of its points."""
 
 
-def points(experiment: str) -> list[dict]:
+def points(experiment: str, design: Design = FULL) -> list[dict]:
     """Settings of every point of an experiment (baselines included)."""
     if experiment not in EXPERIMENTS:
         raise ValueError(f"experiment: must be one of {', '.join(EXPERIMENTS)}")
-    return EXPERIMENTS[experiment]()
+    pts = EXPERIMENTS[experiment](design)
+    return pts if design.horizon is None else [{**p, "horizon": design.horizon} for p in pts]
 
 
 def runs(experiments=tuple(EXPERIMENTS), n_runs: int = 100, horizon: float | None = None,
-         preset: str = "paper") -> list[Run]:
+         preset: str = "paper", design: Design = FULL) -> list[Run]:
     """Every run of the given experiments under a preset (settings/presets), seeds
     0..n_runs-1, without duplicates."""
     out = []
     for e in experiments:
-        for pt in points(e):
+        for pt in points(e, design):
             pt = {**pt, "preset": preset}
             if horizon is not None:
                 pt = {**pt, "horizon": horizon}

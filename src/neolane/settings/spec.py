@@ -17,6 +17,8 @@ INCIDENT_KINDS = ("none", "stopped", "slow")
 """Incident kinds; their index is the compiled code."""
 DOWNSTREAM_SCOPES = ("all", "incident-lane", "leaving")
 """Scopes of the downstream term; their index is the compiled code."""
+NOISE_SCALINGS = ("sqrt-dt", "per-step")
+"""Scalings of the acceleration noise with the step; their index is the compiled code."""
 
 
 @dataclass(frozen=True)
@@ -66,8 +68,16 @@ class IDMParams(Section):
     s0: float = setting(2.0, "m", "minimum gap", range="(0, 20]", compiled=True)
     length: float = setting(5.0, "m", "vehicle length", range="(0, 30]", compiled=True)
     accel_noise: float = setting(
-        0.2, "m/s^2.5", "sigma of the acceleration noise, added as sqrt(dt) * sigma * N(0, 1)",
+        0.2, "m/s^2.5", "sigma of the acceleration noise, added as sqrt(dt) * sigma * N(0, 1) "
+        "(idm.noise_scaling = per-step: sigma * N(0, 1), sigma in m/s2)",
         range="[0, 5]", compiled=True)
+    noise_scaling: str = setting(
+        "sqrt-dt", "", "how the noise scales with the step: sqrt-dt (sqrt(dt) * sigma * N, "
+        "Kreidieh's code) or per-step (sigma * N every step, the paper's table read "
+        "literally)", choices=NOISE_SCALINGS, compiled=True)
+    insert_decel: float | None = setting(
+        None, "m/s2", "largest deceleration IDM may ask of a vehicle at its insertion speed "
+        "(none: b)", type=float, range="(0, 20]", compiled=True)
 
 
 @dataclass(frozen=True)
