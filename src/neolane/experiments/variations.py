@@ -11,6 +11,7 @@ baselines are the human-only runs under the same settings (the pairing of paper.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -60,21 +61,27 @@ def _plain(value) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
-def _point_runs(v: Variation, point: dict, preset: str, seeds: range) -> list[Run]:
+def _point_runs(v: Variation, point: dict, preset: str, n_runs: int) -> list[Run]:
     pt = {**point, "preset": preset}
     if v.settings and (not v.neo_only or pt["model"] == NEO):
         pt.update(v.settings)
-    return expand(pt, {}, list(seeds))  # the point resolved once
+    return _runs(tuple(pt.items()), n_runs)
+
+
+@functools.lru_cache(maxsize=4096)
+def _runs(point: tuple, n_runs: int) -> list[Run]:
+    """The runs of a point (its settings as items), seeds 0..n_runs-1: rows share points,
+    and a point is resolved once."""
+    return expand(dict(point), {}, list(range(n_runs)))
 
 
 def row_runs(v: Variation, preset: str, n_runs: int, design: Design,
              experiments=tuple(EXPERIMENTS)) -> list[Run]:
     """Every run a row reads (seeds 0..n_runs-1), without duplicates."""
-    seeds = range(n_runs)
     out = []
     for e in experiments:
         for pt in points(e, design):
-            out += _point_runs(v, pt, preset, seeds)
+            out += _point_runs(v, pt, preset, n_runs)
     return unique(out)
 
 
