@@ -15,10 +15,10 @@ from neolane.cli import main
 from neolane.controller.insertion import insert_speed
 from neolane.controller.record import pack_run
 from neolane.engine import simulate_recorded
-from neolane.experiments import pages, paper, sensitivity, studies, variations
+from neolane.experiments import ablations, pages, paper, sensitivity, studies, variations
 from neolane.experiments.grid import make_run, read_sweep
 from neolane.experiments.paper import Design, Results
-from neolane.experiments.report import findings
+from neolane.experiments.report import Finding, findings
 from neolane.experiments.store import Store
 from neolane.experiments.variations import DEFAULT, Row, Variation
 from neolane.settings import IDMParams, RunSpec
@@ -207,3 +207,26 @@ def test_insertion_speed_grows_with_the_allowed_deceleration():
             assert v[1] == insert_speed(gap, v_lead, default)  # none means b = 2 m/s2
     assert insert_speed(20.0, 0.0, records[2]) > insert_speed(20.0, 0.0, records[0])
     both(small_spec(idm=dataclasses.replace(IDMParams(), insert_decel=4.0), inflow=1800.0), 5)
+
+
+def _synthetic(variation, mandatory_verdict, failures):
+    f = Finding("mandatory", "claim", mandatory_verdict, "numbers",
+                f"CAV failures {failures:.3f} vs 0.060", failures / 0.060)
+    g = Finding("Altruistic MOBIL", "claim", "mixed", "numbers", "all -4.00/-1.00%", -2.5)
+    return Row(variation, None, [g, f], 1, 1, False)
+
+
+def test_the_carrying_component_is_the_removal_that_moves_the_key_number_most():
+    removed = dict(zip(("no downstream term", "no mandatory term", "no realignment"),
+                       ablations.REMOVALS))
+    rows = [_synthetic(DEFAULT, "mixed", 0.062),
+            _synthetic(removed["no downstream term"], "holds", 0.020),
+            _synthetic(removed["no mandatory term"], "mixed", 0.300),
+            _synthetic(removed["no realignment"], "mixed", 0.070)]
+    alt, mandatory = ablations.carriers(rows)
+    assert alt.startswith("**Altruistic MOBIL**: no component of NEO moves it")
+    # |0.300 - 0.062| is the largest move: the mandatory term carries the finding
+    assert mandatory.startswith("**mandatory** is carried by the mandatory term: without it "
+                                "the key number is CAV failures 0.300 vs 0.060 instead of "
+                                "CAV failures 0.062 vs 0.060; the verdict stays mixed")
+    assert "no downstream term: CAV failures 0.020 vs 0.060" in mandatory
