@@ -230,3 +230,11 @@ def test_the_carrying_component_is_the_removal_that_moves_the_key_number_most():
                                 "the key number is CAV failures 0.300 vs 0.060 instead of "
                                 "CAV failures 0.062 vs 0.060; the verdict stays mixed")
     assert "no downstream term: CAV failures 0.020 vs 0.060" in mandatory
+
+
+def test_a_folder_holds_one_presets_studies(tmp_path, capsys):
+    variations.write_study_file(tmp_path, "reproduce", "paper", 3)
+    assert main(["sensitivity", "--preset", "realistic", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"out: {tmp_path} holds the reproduce runs of the preset paper" in err
+    assert not (tmp_path / "results.duckdb").exists()

@@ -460,6 +460,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from neolane.experiments.figures import FIGURES
     from neolane.experiments.report import write
     from neolane.experiments.store import Store
+    from neolane.experiments.variations import check_folder
     from neolane.experiments.variations import write_study_file as record_study
 
     if not 1 <= args.runs <= MAX_SEEDS:
@@ -477,6 +478,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                          f"{MAX_SWEEP_RUNS:,} runs")
     out = Path(args.out)
     _check_out_folder(out, ["runs.csv", "report.md"])
+    check_folder(out, args.preset)
     t0 = time.perf_counter()
     runs = paper.runs(chosen, args.runs, args.horizon, args.preset)
     store_path = out / "results.duckdb"
@@ -526,17 +528,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """``neolane ablations | sensitivity``: a study's rows into a preset's folder."""
-    from neolane.experiments import pages, studies
+    import time
 
+    from neolane.experiments import pages, studies
+    from neolane.experiments.variations import check_folder
+
+    t0 = time.perf_counter()
     runs, n_runs = studies.runs(args.command, args.preset, args.runs)
     out = Path(args.out)
     _check_out_folder(out, [f"{args.command}.md", f"{args.command}.json"])
+    check_folder(out, args.preset)
     n = _execute(runs, out / studies.STORE, args)
     studies.record(out, args.command, args.preset, n_runs)
     page = pages.write_pages([out], out, f"neolane {args.command} --preset {args.preset} "
                              f"--runs {n_runs} --out {out}", only=args.command)
     print(f"{len(runs)} runs of the {args.command} of the preset {args.preset} ({n} simulated "
-          f"now, {len(runs) - n} already stored); page: {', '.join(map(str, page))}")
+          f"now, {len(runs) - n} already stored) in {time.perf_counter() - t0:.0f} s; page: "
+          + ", ".join(map(str, page)))
     return 0
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from neolane.experiments.grid import Run, expand, unique
 from neolane.experiments.paper import EXPERIMENTS, Design, Results, points
 from neolane.experiments.report import FINDING_NAMES, Finding, findings
+from neolane.settings import ParamError
 
 NEO = "neo"
 STUDY_DESIGN = Design(inflows=(800.0, 1400.0), penetrations=(0.05, 0.2, 1.0),
@@ -134,6 +135,16 @@ def write_study_file(out: Path, study: str, preset: str, n_runs: int, **extra) -
     info = {"study": study, "preset": preset, "runs": n_runs, **extra}
     path.write_text(json.dumps(info) + "\n", encoding="utf-8")
     return path
+
+
+def check_folder(folder: Path, preset: str) -> None:
+    """ParamError when ``folder`` holds a study of another preset (one folder, one preset:
+    its pages pair the reproduction with the studies found beside it)."""
+    for study in ("reproduce", "ablations", "sensitivity"):
+        info = read_study_file(folder, study)
+        if info is not None and info["preset"] != preset:
+            raise ParamError(f"out: {folder} holds the {study} runs of the preset "
+                             f"{info['preset']}; give the preset {preset} its own folder")
 
 
 def read_study_file(folder: Path, study: str) -> dict | None:
