@@ -534,12 +534,13 @@ def cmd_study(args: argparse.Namespace) -> int:
     from neolane.experiments.variations import check_folder
 
     t0 = time.perf_counter()
-    runs, n_runs = studies.runs(args.command, args.preset, args.runs)
+    rows, n_runs = studies.runs(args.command, args.preset, args.runs)
     out = Path(args.out)
     _check_out_folder(out, [f"{args.command}.md", f"{args.command}.json"])
     check_folder(out, args.preset)
-    n = _execute(runs, out / studies.STORE, args)
     studies.record(out, args.command, args.preset, n_runs)
+    n = sum(_execute(runs, out / studies.STORE, args) for runs in rows)  # row by row
+    runs = [r for row in rows for r in row]
     page = pages.write_pages([out], out, f"neolane {args.command} --preset {args.preset} "
                              f"--runs {n_runs} --out {out}", only=args.command)
     print(f"{len(runs)} runs of the {args.command} of the preset {args.preset} ({n} simulated "

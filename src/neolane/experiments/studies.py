@@ -47,13 +47,20 @@ def check_preset(preset: str) -> None:
         raise ParamError(f"preset: must be one of {', '.join(PRESETS)}, got {preset!r}")
 
 
-def runs(study: str, preset: str, n_runs: int | None = None) -> tuple[list, int]:
-    """Every run of a study under a preset, and the runs per point used."""
+def runs(study: str, preset: str, n_runs: int | None = None) -> tuple[list[list], int]:
+    """The runs of a study under a preset, row by row (each row's runs not in an earlier
+    row; run in this order, an interrupted study leaves whole rows, the preset's first),
+    and the runs per point used."""
     check_preset(preset)
     variations, default = rows_of(study)
     n_runs = default if n_runs is None else n_runs
     check_runs(n_runs)
-    return study_runs(variations, preset, n_runs, STUDY_DESIGN), n_runs
+    seen, out = set(), []
+    for v in variations:
+        new = [r for r in study_runs([v], preset, n_runs, STUDY_DESIGN) if r.key not in seen]
+        seen.update(r.key for r in new)
+        out.append(new)
+    return out, n_runs
 
 
 def record(folder: Path, study: str, preset: str, n_runs: int) -> Path:

@@ -131,6 +131,7 @@ def check_rows(store, variations: list[Variation], preset: str, n_runs: int,
 def write_study_file(out: Path, study: str, preset: str, n_runs: int, **extra) -> Path:
     """Record a study's preset, runs per point (and ``extra``, e.g. a reproduction's
     horizon) beside its store, for ``neolane report``."""
+    out.mkdir(parents=True, exist_ok=True)
     path = out / STUDY_FILE.format(study=study)
     info = {"study": study, "preset": preset, "runs": n_runs, **extra}
     path.write_text(json.dumps(info) + "\n", encoding="utf-8")
