@@ -10,7 +10,7 @@ import shutil
 from pathlib import Path
 
 from neolane.experiments import ablations
-from neolane.experiments.report import FINDING_NAMES, findings
+from neolane.experiments.report import FINDING_NAMES, KEY_NUMBERS, findings
 from neolane.experiments.studies import read_reproduction, read_rows
 from neolane.experiments.variations import (
     RANK, STUDY_DESIGN, by_name, explain, matrix, robust,
@@ -36,10 +36,10 @@ def _stored_by(study: str, folder: Path, preset: str, n_runs: int) -> str:
     return f"Runs: `neolane {study} --preset {preset} --runs {n_runs} --out {folder}`. "
 
 
-def _cell_header(rows) -> str:
-    return ("Cells: verdict (key number); a verdict in **bold** differs from the preset's "
-            "(first row). `runs`: stored runs of the row (stored/wanted when a run is "
-            "missing).")
+KEYS = "Key numbers: " + "; ".join(f"*{n}*: {t}" for n, t in KEY_NUMBERS.items()) + "."
+CELLS = ("Cells: verdict (key number); a verdict in **bold** differs from the preset's "
+         "(first row). `runs`: stored runs of the row (stored/wanted when runs are "
+         "missing). " + KEYS)
 
 
 def sensitivity_page(folders: list[Path], out: Path, command: str) -> str | None:
@@ -56,7 +56,7 @@ def sensitivity_page(folders: list[Path], out: Path, command: str) -> str | None
              "(gains stay paired under the same settings).", "", RULES, ""]
     for folder, preset, n_runs, rows in studies:
         lines += [f"## Preset `{preset}`", "", _stored_by("sensitivity", folder, preset, n_runs),
-                  _design_text(n_runs), "", _cell_header(rows), "", matrix(rows), ""]
+                  _design_text(n_runs), "", CELLS, "", matrix(rows), ""]
         keep = robust(rows)
         lines.append("Findings that hold under every variation: "
                      + (", ".join(keep) if keep else "none") + ".")
@@ -95,7 +95,7 @@ def ablations_page(folders: list[Path], out: Path, command: str) -> str | None:
              f"![Ablations of NEO](figures/{paths[0].name})", ""]
     for folder, preset, n_runs, rows in studies:
         lines += [f"## Preset `{preset}`", "", _stored_by("ablations", folder, preset, n_runs),
-                  _design_text(n_runs), "", _cell_header(rows),
+                  _design_text(n_runs), "", CELLS,
                   "", matrix(rows), "", "Which component carries each finding "
                   "(the removal row that moves its key number most):", ""]
         lines += [f"- {s}" for s in ablations.carriers(rows)]
@@ -136,9 +136,10 @@ def reproduction_page(folders: list[Path], out: Path, command: str) -> str | Non
              "", RULES, "",
              "The last column names, for each preset where the finding does not hold, "
              "the row of the ablation (docs/ablations.md) or sensitivity "
-             "(docs/sensitivity.md) study under which it holds (ablations first), or else "
-             "the one that moves its key number most, with that study's key numbers (on "
-             "its smaller design) for the row and for the preset.", "",
+             "(docs/sensitivity.md) study with the best verdict better than the preset's "
+             "(of those, the one that moves its key number most; ablations first on a "
+             "tie), with that study's key numbers (on its smaller design) for the row and "
+             "for the preset. " + KEYS, "",
              head, "|---|" + "---|" * (len(columns) + 1)]
     for name in FINDING_NAMES:
         got = [c[2].get(name) for c in columns]

@@ -55,6 +55,18 @@ class Finding:
 FINDING_NAMES = ("Altruistic MOBIL", "NEO (λp = 0)", "NEO (λp = 1)", "penetration",
                  "mandatory", "detection")
 """The six findings' short names, in the order of :func:`findings`."""
+KEY_NUMBERS = {
+    "Altruistic MOBIL": "its total speed gain [%], stopped / slow incident",
+    "NEO (λp = 0)": "its total speed gain [%], stopped / slow incident",
+    "NEO (λp = 1)": "its total gain minus Altruistic MOBIL's [percentage points], stopped / "
+                    "slow incident",
+    "penetration": "rates at which NEO (λp = 1) has the highest total gain; its gain at the "
+                   "lowest -> highest rate",
+    "mandatory": "the CAVs' off-ramp failure rate with NEO vs the same vehicles human-driven",
+    "detection": "NEO (λp = 1)'s total gain without -> with the worst broadcast noise; the "
+                 "CAVs' failure rate in the mandatory task, likewise",
+}
+"""What each finding's key number (Finding.key) is."""
 
 
 def findings(res: Results, experiments=EXPERIMENTS, design: Design = FULL) -> list[Finding]:
