@@ -238,3 +238,12 @@ def test_a_folder_holds_one_presets_studies(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"out: {tmp_path} holds the reproduce runs of the preset paper" in err
     assert not (tmp_path / "results.duckdb").exists()
+
+
+def test_an_incomplete_row_is_shown_as_such_and_not_compared():
+    ref = _row("default", _table(21.0, 19.0, 20.2, 20.2))
+    partial = dataclasses.replace(_row("b", _table(20.1, 19.0, 20.6, 20.6)), wanted=40)
+    lines = variations.matrix([ref, partial]).splitlines()
+    assert lines[3].endswith("| not run yet | not run yet | not run yet | 32/40 |")
+    assert variations.explain("NEO (λp = 1)", [ref, partial]) is None
+    assert variations.robust([ref, partial]) == ["Altruistic MOBIL", "NEO (λp = 0)"]

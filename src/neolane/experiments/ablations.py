@@ -40,8 +40,11 @@ def carriers(rows: list[Row]) -> list[str]:
     """One sentence per finding: the component whose removal moves its key number most,
     with the numbers and any verdict it changes (computed from ``rows``: the preset
     first, then at least the REMOVALS rows)."""
+    removed = [r for r in rows if r.variation in REMOVALS and r.complete]
+    if not rows[0].complete or len(removed) < len(REMOVALS):
+        return ["The preset's row and the removal rows are not all complete yet: no "
+                "component is named."]
     ref = by_name(rows[0])
-    removed = [r for r in rows if r.variation in REMOVALS]
     out = []
     for name, f0 in ref.items():
         moves = sorted(((shift(by_name(r)[name], f0), r) for r in removed

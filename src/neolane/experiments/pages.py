@@ -57,8 +57,9 @@ def sensitivity_page(folders: list[Path], out: Path, command: str) -> str | None
     for folder, preset, n_runs, rows in studies:
         lines += [f"## Preset `{preset}`", "", _stored_by("sensitivity", folder, preset, n_runs),
                   _design_text(n_runs), "", CELLS, "", matrix(rows), ""]
-        keep = robust(rows)
-        lines.append("Findings that hold under every variation: "
+        keep, done = robust(rows), sum(r.complete for r in rows)
+        scope = "" if done == len(rows) else f" (of the {done} complete rows of {len(rows)})"
+        lines.append(f"Findings that hold under every variation{scope}: "
                      + (", ".join(keep) if keep else "none") + ".")
         moved = _moved(rows)
         if moved:
@@ -71,7 +72,7 @@ def sensitivity_page(folders: list[Path], out: Path, command: str) -> str | None
 def _moved(rows) -> dict[str, list[str]]:
     ref = by_name(rows[0])
     out = {}
-    for r in rows[1:]:
+    for r in (r for r in rows[1:] if r.complete and rows[0].complete):
         for name, f in by_name(r).items():
             if name in ref and f.verdict != ref[name].verdict:
                 out.setdefault(name, []).append(f"{r.variation.label} ({f.verdict})")

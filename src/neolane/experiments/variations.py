@@ -113,6 +113,11 @@ class Row:
     wanted: int
     preset_value: bool
 
+    @property
+    def complete(self) -> bool:
+        """True when every run of the row is stored (only complete rows are compared)."""
+        return self.stored == self.wanted
+
 
 def check_rows(store, variations: list[Variation], preset: str, n_runs: int,
                design: Design, experiments=tuple(EXPERIMENTS)) -> list[Row]:
@@ -189,17 +194,20 @@ def matrix(rows: list[Row]) -> str:
         f = by_name(r)
         label = r.variation.label + (" (the preset's value)" if r.variation.settings
                                      and r.preset_value else "")
-        runs = f"{r.stored}" if r.stored == r.wanted else f"{r.stored}/{r.wanted}"
-        lines.append(f"| {label} | " + " | ".join(
-            cell(f.get(n), ref.get(n) if r is not rows[0] else None) for n in names)
-            + f" | {runs} |")
+        runs = f"{r.stored}" if r.complete else f"{r.stored}/{r.wanted}"
+        cells = [cell(f.get(n), ref.get(n) if r is not rows[0] else None) if r.complete
+                 else "not run yet" for n in names]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {runs} |")
     return "\n".join(lines)
 
 
 def robust(rows: list[Row]) -> list[str]:
-    """Findings that hold in every row."""
+    """Findings that hold in every complete row (none when the preset's row is not)."""
+    done = [r for r in rows if r.complete]
+    if not rows or not rows[0].complete:
+        return []
     return [n for n in FINDING_NAMES
-            if all(n in by_name(r) and by_name(r)[n].verdict == "holds" for r in rows)]
+            if all(n in by_name(r) and by_name(r)[n].verdict == "holds" for r in done)]
 
 
 RANK = {"does not hold": 0, "mixed": 1, "holds": 2}
@@ -211,10 +219,10 @@ def explain(name: str, rows: list[Row]) -> tuple[Row, Finding] | None:
     among the rows (not at the preset's own value) with the best verdict better than the
     reference's, the one moving its key number most; None when no row improves it."""
     ref = by_name(rows[0]).get(name)
-    if ref is None:
+    if ref is None or not rows[0].complete:
         return None
     cands = [(r, by_name(r)[name]) for r in rows[1:]
-             if name in by_name(r) and not r.preset_value
+             if name in by_name(r) and not r.preset_value and r.complete
              and RANK[by_name(r)[name].verdict] > RANK[ref.verdict]]
     if not cands:
         return None
