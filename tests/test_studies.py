@@ -247,3 +247,24 @@ def test_an_incomplete_row_is_shown_as_such_and_not_compared():
     assert lines[3].endswith("| not run yet | not run yet | not run yet | 32/40 |")
     assert variations.explain("NEO (λp = 1)", [ref, partial]) is None
     assert variations.robust([ref, partial]) == ["Altruistic MOBIL", "NEO (λp = 0)"]
+
+
+def test_reproduction_page_puts_the_presets_side_by_side(tmp_path, capsys):
+    folders = []
+    for preset in ("paper", "realistic"):
+        out = tmp_path / preset
+        assert main(["reproduce", "--preset", preset, "--runs", "2", "--horizon", "10",
+                     "--experiments", "mandatory", "--out", str(out), "--jobs", "1"]) == 0
+        folders.append(str(out))
+    capsys.readouterr()
+    docs = tmp_path / "docs"
+    assert main(["report", *folders, "--out", str(docs)]) == 0
+    assert "reproduction.md" in capsys.readouterr().out
+    page = (docs / "reproduction.md").read_text()
+    assert "| paper's finding | `paper` (2 runs per point) | `realistic` (2 runs per point) |" \
+        in page
+    row = next(ln for ln in page.splitlines() if ln.startswith("| Mandatory NEO"))
+    assert row.count(" | ") == 3  # claim, two presets, the explanation
+    assert (docs / "figures" / "realistic" / "report.md").exists()
+    assert "[`paper`](figures/paper/report.md)" in page
+    assert "![fig3_mandatory](figures/realistic/fig3_mandatory.png)" in page

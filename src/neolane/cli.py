@@ -494,7 +494,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     with Store(store_path) as store:
         table = store.table(keys)
         store.export(out / "runs.csv", keys)
-    record_study(out, "reproduce", args.preset, args.runs, horizon=args.horizon)
+    record_study(out, "reproduce", args.preset, args.runs, horizon=args.horizon,
+                 experiments=chosen)
     res = paper.Results(table)
     figures = {name: FIGURES[name](res, out) for name in chosen}
     report = write(out, res, figures, args.runs, time.perf_counter() - t0)

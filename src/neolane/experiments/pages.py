@@ -109,12 +109,13 @@ def reproduction_page(folders: list[Path], out: Path, command: str) -> str | Non
     not hold, the ablation or sensitivity row that explains it; the figures of the
     ``realistic`` preset (or the last one) embedded, every preset's report one link away.
     Copies each preset's report.md and figures to ``out/figures/PRESET/``."""
-    repro = [(f, r) for f in folders if (r := read_reproduction(f))]
+    found = [(f, r) for f in folders if (r := read_reproduction(f))]
+    repro = [(f, r) for f, r in found if r[2] is not None]
     if not repro:
-        return None
+        return None  # a reproduction with missing runs gives no page
     columns, studies, links = [], [], []
-    for folder, (preset, n_runs, res) in repro:
-        columns.append((preset, n_runs, {f.name: f for f in findings(res)}))
+    for folder, (preset, n_runs, res, experiments) in repro:
+        columns.append((preset, n_runs, {f.name: f for f in findings(res, experiments)}))
         studies.append([(s, got[2]) for s in ("ablations", "sensitivity")
                         if (got := read_rows(folder, s))])
         dest = out / "figures" / preset
@@ -129,7 +130,10 @@ def reproduction_page(folders: list[Path], out: Path, command: str) -> str | Non
     lines = ["# Reproduction of the paper's four experiments, both presets", "",
              f"Pages written by `{command}`, from the runs of "
              + ", ".join(f"`neolane reproduce --preset {p} --runs {n} --out {f}`"
-                         for f, (p, n, _) in repro)
+                         for f, (p, n, _, _) in repro)
+             + "".join(f" (the reproduction of `{r[0]}` in {f} is not complete yet: rerun "
+                       f"`neolane reproduce --preset {r[0]} --runs {r[1]} --out {f}`)"
+                       for f, r in found if r[2] is None)
              + ". The preset `paper` is the paper's model read "
              "literally; `realistic` adds the rules that make lane changes credible "
              "(docs/model.md). Every number is a mean with its 95% interval over seeds; "

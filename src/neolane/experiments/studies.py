@@ -80,13 +80,18 @@ def read_rows(folder: Path, study: str) -> tuple[str, int, list[Row]] | None:
     return info["preset"], info["runs"], rows
 
 
-def read_reproduction(folder: Path) -> tuple[str, int, paper.Results] | None:
-    """(preset, runs per point, Results) of the reproduction in a preset's folder, or None."""
+def read_reproduction(folder: Path) -> tuple[str, int, paper.Results | None, list] | None:
+    """(preset, runs per point, Results, experiments) of the reproduction in a preset's
+    folder, Results None while some of its runs are missing; None when it has not run
+    there."""
     info = read_study_file(folder, "reproduce")
     if info is None or not (folder / STORE).exists():
         return None
-    keys = {r.key for r in paper.runs(n_runs=info["runs"], horizon=info.get("horizon"),
-                                      preset=info["preset"])}
+    experiments = info.get("experiments", list(paper.EXPERIMENTS))
+    keys = {r.key for r in paper.runs(experiments, info["runs"], info.get("horizon"),
+                                      info["preset"])}
     with Store(folder / STORE, create=False) as store:
         table = store.table(keys)
-    return info["preset"], info["runs"], paper.Results(table)
+    complete = len(table["key"]) == len(keys)
+    return (info["preset"], info["runs"], paper.Results(table) if complete else None,
+            experiments)
