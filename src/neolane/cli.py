@@ -1,5 +1,5 @@
-"""Command line: ``neolane run | reproduce | sweep | results | ablations | sensitivity |
-report``.
+"""Command line: ``neolane run | reproduce | sweep | tune | results | replay | view |
+ablations | sensitivity | report``.
 
 Bad input (unknown scenario or field, a value out of range, an output that cannot be
 written, a file that is not a neolane store) prints one line naming the problem and exits
@@ -24,12 +24,14 @@ from neolane.experiments.grid import MAX_SWEEP_RUNS
 from neolane.settings import BY_ALIAS, SECTIONS, ParamError, Setting, resolve
 from neolane.settings.run import MAX_SEEDS, PRESETS, PRESETS_DIR
 from neolane.settings.schema import is_multiple
+from neolane.viewer import command as view_command
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-OUTPUT_SUFFIXES = {"trajectories": (".csv", ".parquet"), "plot": (".png", ".svg", ".pdf"),
+OUTPUT_SUFFIXES = {"trajectories": (".csv", ".parquet", ".xml"),
+                   "plot": (".png", ".svg", ".pdf"),
                    "detectors": (".csv", ".parquet"), "heatmap": (".png", ".svg", ".pdf"),
-                   "fd": (".png", ".svg", ".pdf")}
+                   "fd": (".png", ".svg", ".pdf"), "view": (".html",)}
 MAX_RECORDING_BYTES = 2 * 2 ** 30
 """Most memory the trajectories of one recorded run may pre-allocate (the engine's row
 buffer: every vehicle that fits on the road at every recorded step)."""
@@ -169,6 +171,18 @@ def _add_experiment_parsers(sub) -> None:
     p.add_argument("config", metavar="CONFIG.toml")
     p.add_argument("--out", default="results", help="output folder (default: results/)")
     _add_execution_options(p)
+    p = sub.add_parser("tune", help="tune settings with an Optuna study from a TOML file",
+                       description="Search the settings of a tune file's [params] for the best "
+                                   "objective (a metric or a weighted sum, mean over paired "
+                                   "seeds) with Optuna (pip install 'neolane[rl]'); the study "
+                                   "is kept in OUT/NAME.db and a rerun continues it. Then the "
+                                   "best settings and the baselines are rerun on held-out "
+                                   "seeds; writes OUT/NAME_best.toml (a --config of neolane "
+                                   "run), plots and tables. docs/tuning.md.")
+    p.add_argument("config", metavar="TUNE.toml")
+    p.add_argument("--out", default="results", help="output folder (default: results/)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="local threads (default: all cores)")
     p = sub.add_parser("results", help="work with a result store")
     rsub = p.add_subparsers(dest="action", required=True, parser_class=_Parser)
     e = rsub.add_parser("export", help="write a store's rows to CSV or Parquet",
@@ -177,6 +191,64 @@ def _add_experiment_parsers(sub) -> None:
                                     "it); any other file is refused and left unchanged.")
     e.add_argument("store", metavar="STORE.duckdb")
     e.add_argument("--out", required=True, metavar="FILE", help="FILE.csv or FILE.parquet")
+    _add_results_parsers(rsub)
+
+
+def _add_results_parsers(rsub) -> None:
+    """``results summary | query | plot`` (neolane.experiments.results)."""
+    read_only = " The store is opened read-only."
+    e = rsub.add_parser("summary", help="what a store holds: groups, points, runs, seeds",
+                        description="Print the groups (scenario, incident, preset) of a store, "
+                                    "their points with the settings that tell them apart, runs "
+                                    "and seeds per point, missing runs (seeds other points of "
+                                    "the group have), versions and engines." + read_only)
+    e.add_argument("store", metavar="STORE.duckdb")
+    e = rsub.add_parser("query", help="DuckDB SQL over the table runs",
+                        description="Run one SELECT over the table runs (one row per run, one "
+                                    "column per setting and metric; DESCRIBE runs lists them) "
+                                    "and print it as a table or write it to CSV/Parquet."
+                                    + read_only)
+    e.add_argument("store", metavar="STORE.duckdb")
+    e.add_argument("sql", metavar="SQL", help='e.g. "SELECT model, avg(avg_speed_all) FROM '
+                   'runs GROUP BY model"')
+    e.add_argument("--out", default=None, metavar="FILE", help="write FILE.csv or FILE.parquet")
+    e = rsub.add_parser("plot", help="mean and 95%% interval of a column per group",
+                        description="Plot the mean and 95% t-interval over runs of a column "
+                                    "(--y) against another (--x), one line per value of --by."
+                                    + read_only)
+    e.add_argument("store", metavar="STORE.duckdb")
+    e.add_argument("--x", required=True, help="x column, e.g. inflow")
+    e.add_argument("--y", required=True, help="numeric y column, e.g. avg_speed_all")
+    e.add_argument("--by", default=None, help="group column, e.g. model")
+    e.add_argument("--where", default=None, metavar="SQL", help='only runs where this SQL '
+                   'condition holds, e.g. "penetration = 0.5"')
+    e.add_argument("--out", default=None, metavar="FILE",
+                   help="FILE.png, .svg or .pdf (default: Y_over_X[_by_BY].png)")
+
+
+def _add_replay_parser(sub) -> None:
+    p = sub.add_parser(
+        "replay", help="simulate a stored run again, check it bit for bit, write its outputs",
+        description="Rebuild a stored run from its row (one column per setting), simulate it "
+                    "again and check that every metric equals the stored one bit for bit "
+                    "(exit code 1 with the differences if not); then write its trajectories, "
+                    "lane changes, time-space diagram and run.config.toml into --out. The "
+                    "store is opened read-only.")
+    p.add_argument("store", metavar="STORE.duckdb")
+    p.add_argument("key", nargs="?", default=None, metavar="KEY",
+                   help="the run's key (or a unique prefix of at least 6 characters)")
+    p.add_argument("--config", default=None, metavar="FILE.toml",
+                   help="name the run by its settings instead (e.g. a replay's "
+                        "run.config.toml); its seed option is the seed unless --seed is given")
+    p.add_argument("--seed", type=int, default=None,
+                   help="with KEY: the run of the same point with this seed; with --config: "
+                        "the seed")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (default: replay_KEY, the key's first 12 characters)")
+    p.add_argument("--record-every", type=float, default=1.0, metavar="S",
+                   help="trajectory sampling period [s] (a multiple of dt; default: 1)")
+    p.add_argument("--format", default="csv", choices=("csv", "parquet", "xml"),
+                   help="trajectory file format (xml: SUMO FCD XML; default: csv)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -187,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_run_parser(sub)
     _add_experiment_parsers(sub)
+    view_command.add_parser(sub)
+    _add_replay_parser(sub)
     return parser
 
 
@@ -203,29 +277,38 @@ def settings_from_args(args: argparse.Namespace) -> dict:
     return flat
 
 
-def _fmt(stat: dict) -> str:
-    mean, low, high = stat["mean"], stat["low"], stat["high"]
+def _fmt(stat: dict, runs: int) -> str:
+    """``mean [low, high]``, with ``(n=k)`` where fewer than ``runs`` runs have a value."""
+    mean, low, high, n = stat["mean"], stat["low"], stat["high"], stat["n"]
     if math.isnan(mean):
         return "-"
-    if math.isnan(low):
-        return f"{mean:.4g}"
-    return f"{mean:.4g} [{low:.4g}, {high:.4g}]"
+    text = f"{mean:.4g}" if math.isnan(low) else f"{mean:.4g} [{low:.4g}, {high:.4g}]"
+    return text if n >= runs else f"{text} (n={n})"
 
 
 def format_table(summary: dict) -> str:
-    """A plain-text table: metrics by row, all / human / CAV by column."""
-    from neolane.metrics import CLASS_NAMES, PER_CLASS, PER_RUN, UNITS
+    """A plain-text table: metrics by row, all / human / CAV by column, then the interval
+    of each metric kind and the number of runs."""
+    from neolane.metrics import (
+        CLASS_NAMES, INTERVAL_KIND, INTERVAL_TEXT, PER_CLASS, PER_RUN, UNITS,
+    )
 
+    runs = max(s["n"] for s in summary.values())
     rows = [("metric", *CLASS_NAMES)]
     for m in PER_CLASS:
         unit = f" [{UNITS[m]}]" if m in UNITS else ""
-        rows.append((m + unit, *(_fmt(summary[f"{m}_{c}"]) for c in CLASS_NAMES)))
+        rows.append((m + unit, *(_fmt(summary[f"{m}_{c}"], runs) for c in CLASS_NAMES)))
     for m in PER_RUN:
         unit = f" [{UNITS[m]}]" if m in UNITS else ""
-        rows.append((m + unit, _fmt(summary[m]), "", ""))
+        rows.append((m + unit, _fmt(summary[m], runs), "", ""))
     widths = [max(len(r[j]) for r in rows) for j in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append(f"{runs} runs; 95% intervals; (n=k): only k runs have a value")
+    for kind, text in INTERVAL_TEXT.items():
+        names = [m for m, k in INTERVAL_KIND.items() if k == kind] if kind != "bootstrap" \
+            else ["every other metric"]
+        lines.append(f"  {text}: {', '.join(names)}")
     return "\n".join(lines)
 
 
@@ -343,14 +426,11 @@ def simulate_summaries(spec, seeds: range, opts, progress: bool):
 
 
 def summarise_matrix(values, names: list[str]) -> dict:
-    """``{metric: {"mean", "low", "high", "n"}}`` of the columns of a per-run matrix."""
-    from neolane.metrics import mean_ci
+    """``{metric: {"mean", "low", "high", "n"}}`` of the columns of a per-run matrix, each
+    with its interval (neolane.metrics.INTERVAL_KIND)."""
+    from neolane.metrics import summarise_columns
 
-    out = {}
-    for j, key in enumerate(names):
-        mean, low, high, n = mean_ci(values[:, j])
-        out[key] = {"mean": mean, "low": low, "high": high, "n": n}
-    return out
+    return summarise_columns({key: values[:, j] for j, key in enumerate(names)})
 
 
 def _write_json(out, head: dict, seeds: range, values, names: list[str]) -> None:
@@ -399,7 +479,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if opts.trajectories:
             from neolane.io import write_recording
 
-            written += write_recording(opts.trajectories, rec)
+            written += write_recording(opts.trajectories, rec, spec)
         if opts.plot:
             from neolane.plots import time_space
 
@@ -411,6 +491,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             except OSError as e:
                 raise OutputError(f"plot: cannot write {path}: {e.strerror or e}") from None
             written.append(path)
+        if opts.view:
+            from neolane.viewer import view_recording
+
+            written.append(view_recording(rec, spec, opts.view, title))
     for path in written:
         cfg = Path(f"{path}.config.toml")
         try:
@@ -423,7 +507,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         print(f"{opts.scenario}: {spec.incident.kind} incident, "
               f"{spec.demand.inflow:g} veh/h/lane, penetration {spec.demand.penetration:g} "
-              f"({opts.model}), {len(seeds)} seeds, {opts.backend}; mean [95% CI]")
+              f"({opts.model}), {len(seeds)} seeds, {opts.backend}; "
+              "mean (proportions: pooled) [95% interval]")
         print(format_table(summary))
         for path in written:
             print(f"wrote {path} (configuration: {path}.config.toml)")
@@ -574,6 +659,20 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    """``neolane tune TUNE.toml``: an Optuna study, its held-out evaluation and outputs."""
+    from neolane.experiments.tuning import report, run_tune
+
+    try:
+        outcome = run_tune(args.config, Path(args.out), args.jobs, progress=_progress())
+    except KeyboardInterrupt:
+        print("neolane: interrupted; finished trials are stored, rerun the same command to "
+              "continue", file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    print(report(outcome))
+    return 0
+
+
 def cmd_presets(args: argparse.Namespace) -> int:
     """``neolane presets``: each preset's description and the parameters it sets."""
     for name in PRESETS:
@@ -589,9 +688,14 @@ def cmd_presets(args: argparse.Namespace) -> int:
 
 
 def cmd_results(args: argparse.Namespace) -> int:
-    """``neolane results export STORE --out FILE``."""
+    """``neolane results export STORE --out FILE``; summary, query and plot in
+    neolane.experiments.results."""
     from neolane.experiments.store import Store, check_export_path
 
+    if args.action != "export":
+        from neolane.experiments.results import command
+
+        return command(args)
     out = Path(args.out)
     store = Store(args.store, create=False)
     check_export_path(out, store.path)
@@ -599,6 +703,13 @@ def cmd_results(args: argparse.Namespace) -> int:
     path = store.export(out)
     print(f"wrote {store.count()} runs to {path}")
     return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``neolane replay STORE KEY``: neolane.experiments.replay."""
+    from neolane.experiments.replay import command
+
+    return command(args, __version__, MAX_RECORDING_BYTES)
 
 
 def _closed_stdout() -> None:
@@ -613,7 +724,8 @@ def _closed_stdout() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``neolane`` console script."""
     commands = {"run": cmd_run, "reproduce": cmd_reproduce, "sweep": cmd_sweep,
-                "results": cmd_results, "presets": cmd_presets, "ablations": cmd_study,
+                "results": cmd_results, "presets": cmd_presets, "replay": cmd_replay,
+                "view": view_command.cmd_view, "tune": cmd_tune, "ablations": cmd_study,
                 "sensitivity": cmd_study, "report": cmd_report}
     warnings.formatwarning = lambda message, *_, **__: f"neolane: warning: {message}\n"
     try:
