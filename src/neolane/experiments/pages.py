@@ -62,6 +62,10 @@ def sensitivity_page(folders: list[Path], out: Path, command: str) -> str | None
         lines.append(f"Findings that hold under every variation{scope}: "
                      + (", ".join(keep) if keep else "none") + ".")
         moved = _moved(rows)
+        steady = [n for n in by_name(rows[0]) if n not in moved]
+        if done == len(rows):
+            lines.append("Verdicts that no variation changes: "
+                         + (", ".join(steady) if steady else "none") + ".")
         if moved:
             lines += ["", "Verdicts that some variation changes:", ""]
             lines += [f"- {name}: {', '.join(labels)}" for name, labels in moved.items()]
