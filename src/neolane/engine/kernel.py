@@ -227,7 +227,8 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     road_end = p.road_length
     ramp_pos = p.road_ramp_pos
     fail_pos = p.road_ramp_pos - p.road_fail_offset
-    noise_scale = math.sqrt(dt) * p.idm_accel_noise  # the noise is sqrt(dt) * sigma * N(0, 1)
+    # the noise is sqrt(dt) * sigma * N(0, 1), or sigma * N(0, 1) (idm.noise_scaling)
+    noise_scale = (math.sqrt(dt) if p.idm_noise_scaling == 0 else 1.0) * p.idm_accel_noise
     free_end = p.road_length / v0  # free-flow travel times [s]
     free_ramp = p.road_ramp_pos / v0
     detecting = det.shape[0] > 0
