@@ -2,10 +2,10 @@
 
     python -m benchmarks.detectors_throughput [--rounds 7]
 
-One thread, no trajectory recording: each round times ``engine.kernel.simulate_run`` on 8
-paper runs (1200 s) per case, once without detectors and once with the default ones (every
-250 m, all lanes, 60 s), alternately. Prints the best vehicle-steps/s of each and the ratio
-on / off (the issue's budget: >= 0.90).
+One thread, no trajectory recording: ``engine.kernel.simulate_run`` on 8 paper runs
+(1200 s) per case, each timed ``--rounds`` times without detectors and with the default ones
+(every 250 m, all lanes, 60 s), alternately; the fastest timing of each run and mode counts.
+Prints vehicle-steps/s off and on and the ratio on / off (the issue's budget: >= 0.90).
 """
 
 from __future__ import annotations
@@ -32,26 +32,36 @@ CASES = {
 RUNS = 8
 
 
-def timed(runs, with_detectors: bool) -> float:
-    """Vehicle-steps/s of the runs, simulated one after the other."""
-    steps = 0.0
-    wall = 0.0
+def prepared(run, with_detectors: bool) -> tuple:
+    """The kernel's arguments for one run, with the default detectors or none."""
+    spec, seed = run.spec, run.seed
+    arr = schedule(spec, seed)
+    det = setup(spec, 250.0, 60.0) if with_detectors else None
+    det_x, acc = detector_arrays(spec, det)
+    rec, lcl, n = np.zeros((0, 8)), np.zeros((0, 6)), np.zeros(1, np.int64)
+    return (pack_run(spec)[()], pack_weights(spec), arr.times, arr.lanes, arr.classes,
+            arr.routes, np.int64(seed), np.zeros(L.N_METRICS), 0, rec, n, lcl, n, det_x,
+            det.interval if det else 1.0, acc)
+
+
+def best_times(runs, rounds: int) -> tuple[float, float, float]:
+    """(vehicle-steps, seconds off, seconds on): per run the fastest of ``rounds`` timings
+    of each, off and on alternately (the minimum filters out the machine's other load)."""
+    steps = off = on = 0.0
     for run in runs:
-        spec, seed = run.spec, run.seed
-        arr = schedule(spec, seed)
-        det = setup(spec, 250.0, 60.0) if with_detectors else None
-        det_x, acc = detector_arrays(spec, det)
-        out = np.zeros(L.N_METRICS)
-        rec, lcl, n = np.zeros((0, 8)), np.zeros((0, 6)), np.zeros(1, np.int64)
-        args = (pack_run(spec)[()], pack_weights(spec), arr.times, arr.lanes, arr.classes,
-                arr.routes, np.int64(seed), out, 0, rec, n, lcl, n, det_x,
-                det.interval if det else 1.0, acc)
-        t0 = time.perf_counter()
-        simulate_run(*args)
-        wall += time.perf_counter() - t0
+        best = {False: np.inf, True: np.inf}
+        for _ in range(rounds):
+            for mode in (False, True):
+                args = prepared(run, mode)
+                t0 = time.perf_counter()
+                simulate_run(*args)
+                best[mode] = min(best[mode], time.perf_counter() - t0)
+        out = args[7]
         steps += out[L.HUMAN * L.N_PER_CLASS + L.VEH_STEPS] + out[L.CAV * L.N_PER_CLASS
                                                                    + L.VEH_STEPS]
-    return steps / wall
+        off += best[False]
+        on += best[True]
+    return steps, off, on
 
 
 def main() -> None:
@@ -63,13 +73,9 @@ def main() -> None:
     print("|---|---|---|---|")
     for name, point in CASES.items():
         runs = [make_run(point, s) for s in range(RUNS)]
-        timed(runs[:1], False), timed(runs[:1], True)  # compile or load the cache
-        off = on = 0.0
-        for _ in range(args.rounds):
-            off = max(off, timed(runs, False))
-            on = max(on, timed(runs, True))
-        print(f"| {name} | {off:.3e} | {on:.3e} | {on / off:.3f} |")
-
+        best_times(runs[:1], 1)  # compile or load the cache
+        steps, off, on = best_times(runs, args.rounds)
+        print(f"| {name} | {steps / off:.3e} | {steps / on:.3e} | {off / on:.3f} |")
 
 if __name__ == "__main__":
     main()

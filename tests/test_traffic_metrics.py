@@ -8,6 +8,9 @@ import math
 import numpy as np
 import pytest
 from helpers import small_spec
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_properties import specs
 
 from neolane import layout as L
 from neolane import metrics
@@ -22,7 +25,7 @@ DETECTORS = Detectors((100.0, 250.0, 400.0, 550.0), (0, 1, 2), 30.0)
 passage is between two recorded rows (record_every = 1)."""
 
 
-def trips_from_fcd(rec, dt: float):
+def trips_from_fcd(rec, dt: float, length: float = 800.0, ramp_pos: float = 600.0):
     """(class, travel time [s], free-flow distance [m]) of each vehicle that left the road
     before the end, from its first and last FCD rows (recorded every step): it entered at
     its first row's time and left in the step after its last row."""
@@ -35,7 +38,8 @@ def trips_from_fcd(rec, dt: float):
             continue
         first = fcd["time"][rows].min()
         ramp = fcd["route"][last] == L.RAMP
-        out.append((fcd["class"][last], fcd["time"][last] + dt - first, 600.0 if ramp else 800.0))
+        out.append((fcd["class"][last], fcd["time"][last] + dt - first,
+                    ramp_pos if ramp else length))
     return out
 
 
@@ -156,3 +160,25 @@ def test_setup_defaults_and_errors():
             setup(spec, 250.0, 60.0, **kwargs)
     with pytest.raises(ParamError, match="detector_spacing"):
         setup(spec, 1000.0, 60.0)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(spec=specs, seed=st.integers(0, 2 ** 31),
+       fractions=st.lists(st.floats(0.05, 0.75), min_size=1, max_size=4, unique=True),
+       interval=st.sampled_from([7.0, 30.0, 60.0]))
+def test_detectors_and_trips_agree_with_the_trajectories(spec, seed, fractions, interval):
+    """Any road, demand, model and incident: the detector counts are the passages seen in
+    the trajectories (positions away from the exits, where a passage and an exit can share
+    an unrecorded step) and the trips are the vehicles that left, with their travel times."""
+    length = spec.road.length
+    det = Detectors(tuple(sorted(f * length for f in fractions)),
+                    tuple(range(spec.road.n_lanes)), interval)
+    rec = simulate_recorded(spec, seed, record_every=1, detectors=det)
+    assert np.array_equal(rec.det[..., L.DET_COUNT], passages_from_fcd(rec, det, spec.sim.dt))
+    trips = trips_from_fcd(rec, spec.sim.dt, length, spec.road.ramp_pos)
+    tt = sorted(t for _, t, _ in trips)
+    m = metrics.run_metrics(rec.metrics, spec.road.n_lanes)
+    assert m["trips_all"] == len(tt) == m["exited_all"]
+    if tt:
+        assert m["travel_time_all"] == pytest.approx(np.mean(tt), abs=1e-9)
+        assert m["travel_time_p90_all"] == pytest.approx(np.percentile(tt, 90), abs=1e-9)

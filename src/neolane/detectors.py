@@ -80,11 +80,11 @@ def setup(spec: RunSpec, spacing: float, interval: float, positions: str | None 
 
 
 def _numbers(name: str, text: str, typ: type) -> list:
+    what = "integers" if typ is int else "numbers"
     try:
         values = [typ(part) for part in text.split(",")]
     except ValueError:
-        raise ParamError(f"{name}: must be comma-separated {'integers' if typ is int else 'numbers'}"
-                         f", got {text!r}") from None
+        raise ParamError(f"{name}: must be comma-separated {what}, got {text!r}") from None
     if any(not math.isfinite(v) for v in values):
         raise ParamError(f"{name}: must be finite, got {text!r}")
     return values

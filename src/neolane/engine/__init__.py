@@ -135,14 +135,14 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
                  det_x, detectors.interval if detectors else 1.0, det)
     fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
     lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))
-    return Recording(fcd, lc, out, arr, detectors, det if detectors else None)
+    return Recording(fcd, lc, out, arr, detectors, det)
 
 
 def detector_arrays(spec: RunSpec, detectors: "Detectors | None") -> tuple:
     """The kernel's detector arguments: positions [m] followed by +inf, and the zeroed
-    accumulators [intervals of the horizon, detectors, lanes, 3] (none: no intervals)."""
+    accumulators [intervals of the horizon, detectors, lanes, 3] (no detectors: None)."""
     if detectors is None:
-        return np.full(1, np.inf), np.zeros((0, 1, 1, 3))
+        return None, None
     n_int = max(1, int(np.ceil(spec.sim.horizon / detectors.interval - 1e-9)))
     det_x = np.append(np.asarray(detectors.positions, np.float64), np.inf)
     return det_x, np.zeros((n_int, len(detectors.positions), spec.road.n_lanes, 3))

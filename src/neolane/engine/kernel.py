@@ -78,7 +78,8 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     det[k, d, lane, :] (layout.DET_*) each vehicle (the incident vehicle included) whose
     front bumper passes det_x[d] (x < det_x[d] <= x') in a step before the end, k the
     det_interval [s] it passes in (the crossing time interpolated linearly in the step), its
-    speed the step's mean (x' - x) / dt; det.shape[0] == 0: no detectors.
+    speed the step's mean (x' - x) / dt. det_x and det None: no detectors (a specialisation
+    compiled without the detector code: numba prunes ``if det is not None`` branches).
 
     Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
     sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
@@ -136,7 +137,6 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     n_trips = 0
     free_end = p.road_length / v0  # free-flow travel times [s]
     free_ramp = p.road_ramp_pos / v0
-    detecting = det.shape[0] > 0
     det_next = np.zeros(cap, np.int64)  # the index in det_x of each vehicle's next detector
 
     for i in range(n_arr):
@@ -150,8 +150,9 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
         order[p.incident_lane, 1] = 0
         order[p.incident_lane, 2] = back
         cnt[p.incident_lane] = 1
-        while det_x[det_next[0]] <= x[0]:
-            det_next[0] += 1
+        if det is not None:
+            while det_x[det_next[0]] <= x[0]:
+                det_next[0] += 1
     released = 0
     t_end = p.n_steps * dt
     incident_exited = False
@@ -236,16 +237,17 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                         out[col + VEH_STEPS] += 1.0
                         if vn < SLOW_SPEED:
                             out[col + SLOW_TIME] += dt
-                    if detecting and not draining and xn >= det_x[det_next[i]]:
-                        vs = (xn - xi) / dt
-                        while xn >= det_x[det_next[i]]:
-                            d = det_next[i]
-                            k = min(int((t + dt * (det_x[d] - xi) / (xn - xi)) / det_interval),
-                                    det.shape[0] - 1)
-                            det[k, d, ln, DET_COUNT] += 1.0
-                            det[k, d, ln, DET_SPEED_SUM] += vs
-                            det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
-                            det_next[i] = d + 1
+                    if det is not None:
+                        if not draining and xn >= det_x[det_next[i]]:
+                            vs = (xn - xi) / dt
+                            while xn >= det_x[det_next[i]]:
+                                d = det_next[i]
+                                tc = t + dt * (det_x[d] - xi) / (xn - xi)  # crossing time
+                                k = min(int(tc / det_interval), det.shape[0] - 1)
+                                det[k, d, ln, DET_COUNT] += 1.0
+                                det[k, d, ln, DET_SPEED_SUM] += vs
+                                det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
+                                det_next[i] = d + 1
                     x_lead_old = xi
                     v_lead_old = vi
                     x_lead_new = xn
@@ -408,9 +410,7 @@ def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr, seeds, out):
         rec = np.zeros((0, 8))
         lcl = np.zeros((0, 6))
         counter = np.zeros(1, np.int64)
-        no_detectors = np.full(1, INF)
-        det = np.zeros((0, 1, 1, 3))
         n = n_arr[r]
         simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
                      arr_route[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter,
-                     no_detectors, 1.0, det)
+                     None, 1.0, None)
