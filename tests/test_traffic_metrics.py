@@ -83,14 +83,16 @@ def test_single_vehicle_travel_time_is_the_free_flow_time():
 
 def test_single_vehicle_detector_values_by_hand():
     _, rec = single_vehicle()
-    t = table(rec)
+    t = table(rec, 5.0)
     # 2 intervals (60 s, then 40 s to the end at 100 s) x 2 detectors x 1 lane
     assert list(t["time_start"]) == [0.0, 0.0, 60.0, 60.0]
     assert list(t["time_end"]) == [60.0, 60.0, 100.0, 100.0]
     assert list(t["pos"]) == [100.0, 250.0, 100.0, 250.0]
     assert list(t["count"]) == [1, 1, 0, 0]
-    # one passage in 60 s at 20 m/s: q = 60 veh/h, k = q / v = 60 / 72 km/h = 0.8333 veh/km
+    # one passage in 60 s at 20 m/s: q = 60 veh/h; the 5 m body covers the detector for
+    # 0.25 s: occupancy 0.25 / 60, k = occupancy / 5 m = 0.8333 veh/km = q / v (60 / 72 km/h)
     assert t["flow"][:2] == pytest.approx([60.0, 60.0])
+    assert t["occupancy"][:2] == pytest.approx([0.25 / 60.0] * 2)
     assert t["speed_time_mean"][:2] == pytest.approx([20.0, 20.0])
     assert t["speed_space_mean"][:2] == pytest.approx([20.0, 20.0])
     assert t["density"][:2] == pytest.approx([1000.0 / 20.0 / 60.0] * 2)
@@ -124,7 +126,7 @@ def test_detector_counts_are_the_passages_of_the_trajectories(seed):
     assert expected.sum() > 100
     assert np.array_equal(got, expected)
     # the table: its counts sum to the same per detector and lane; flow x duration = count
-    t = table(rec)
+    t = table(rec, spec.idm.length)
     for d, xd in enumerate(DETECTORS.positions):
         for ln in DETECTORS.lanes:
             m = (t["pos"] == xd) & (t["lane"] == ln)
@@ -132,9 +134,17 @@ def test_detector_counts_are_the_passages_of_the_trajectories(seed):
     dur = t["time_end"] - t["time_start"]
     assert t["flow"] * dur / 3600.0 == pytest.approx(t["count"])
     seen = t["count"] > 0
-    # harmonic mean <= arithmetic mean; density = flow / space-mean speed
+    # harmonic mean <= arithmetic mean; occupancy in [0, 1]; density <= 1 / length
     assert np.all(t["speed_space_mean"][seen] <= t["speed_time_mean"][seen] + 1e-9)
-    assert t["density"][seen] == pytest.approx(t["flow"][seen] / 3.6 / t["speed_space_mean"][seen])
+    assert np.all((t["occupancy"] >= 0.0) & (t["occupancy"] <= 1.0 + 1e-12))
+    assert t["density"] == pytest.approx(t["occupancy"] / 5.0 * 1000.0)
+    # the occupied time is each vehicle's time with its front in [x_d, x_d + length)
+    occupied = rec.det[..., L.DET_OCCUPIED].sum(axis=(0, 2))
+    fcd = rec.fcd
+    for d, xd in enumerate(DETECTORS.positions):
+        samples = np.sum((fcd["pos"] >= xd) & (fcd["pos"] < xd + 5.0))
+        # sampled every step: each sample stands for dt, up to one step per passage
+        assert abs(occupied[d] - samples * spec.sim.dt) <= expected[:, d].sum() * spec.sim.dt
 
 
 def test_detectors_do_not_change_the_run():

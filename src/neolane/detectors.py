@@ -3,15 +3,19 @@
 A detector at position x_d [m] in a lane counts every vehicle whose front bumper passes
 x_d in a step (x < x_d <= x', the incident vehicle included), in the aggregation interval
 of its crossing time, with the step's mean speed (x' - x) / dt [m/s] as its spot speed
-(``engine.kernel.simulate_run``). Per interval of length T [s] (the last one ends with the
-run) and N passages with spot speeds v_i (docs/model.md, "Traffic metrics"):
+(``engine.kernel.simulate_run``), and the time it is occupied (a vehicle body, front
+bumper to front - length, over x_d). Per interval of length T [s] (the last one ends with
+the run), N passages with spot speeds v_i and occupied time T_occ [s] (docs/model.md,
+"Traffic metrics"):
 
 - flow q = N / T [veh/h, x 3600];
 - time-mean speed = mean(v_i), space-mean speed v_s = N / sum(1 / v_i) (harmonic) [m/s];
-- density k = q / v_s = sum(1 / v_i) / T [veh/km, x 1000] (the detector estimator of
-  density: each passage stands for 1 / v_i seconds per metre of road).
+- occupancy o = T_occ / T [-]; density k = o / length [veh/km, x 1000] (the loop-detector
+  estimator of density, for a point detector and vehicles of one length; in free flow it
+  equals q / v_s, and unlike q / v_s it stays bounded, by 1 / length, in a standing
+  queue).
 
-Speeds are NaN in an interval without passages, flow and density 0.
+Speeds are NaN in an interval without passages.
 """
 
 from __future__ import annotations
@@ -21,13 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from neolane.layout import DET_COUNT, DET_INV_SPEED_SUM, DET_SPEED_SUM
+from neolane.layout import DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM
 from neolane.settings import ParamError, RunSpec
 
-TABLE_COLUMNS = ("time_start", "time_end", "pos", "lane", "count", "flow", "density",
-                 "speed_time_mean", "speed_space_mean")
+TABLE_COLUMNS = ("time_start", "time_end", "pos", "lane", "count", "flow", "occupancy",
+                 "density", "speed_time_mean", "speed_space_mean")
 """Detector table columns: interval start and end [s], detector position [m], lane,
-passages, flow [veh/h], density [veh/km], time-mean and space-mean speed [m/s]."""
+passages, flow [veh/h], occupancy [-], density [veh/km], time-mean and space-mean speed
+[m/s]."""
 
 
 @dataclass(frozen=True)
@@ -90,10 +95,11 @@ def _numbers(name: str, text: str, typ: type) -> list:
     return values
 
 
-def table(rec) -> dict:
+def table(rec, vehicle_length: float) -> dict:
     """The detector time series of a recorded run (``engine.simulate_recorded(...,
-    detectors=...)``): columns TABLE_COLUMNS, one row per interval (up to the run's end),
-    detector and lane of its setup, ordered by interval, position, lane."""
+    detectors=...)``; vehicle_length [m]: its ``idm.length``): columns TABLE_COLUMNS, one
+    row per interval (up to the run's end), detector and lane of its setup, ordered by
+    interval, position, lane."""
     from neolane.layout import T_END
 
     if rec.detectors is None:
@@ -118,7 +124,8 @@ def table(rec) -> dict:
         "lane": np.broadcast_to(lanes[None, None, :], shape),
         "count": count.astype(np.int64),
         "flow": count / duration * 3600.0,
-        "density": acc[..., DET_INV_SPEED_SUM] / duration * 1000.0,
+        "occupancy": acc[..., DET_OCCUPIED] / duration,
+        "density": acc[..., DET_OCCUPIED] / duration / vehicle_length * 1000.0,
         "speed_time_mean": v_time,
         "speed_space_mean": v_space,
     }

@@ -35,6 +35,7 @@ EARLY_DISTANCE = 250.0
 
 FCD_COLUMNS = ("time", "id", "lane", "pos", "speed", "accel", "class", "route")
 LC_COLUMNS = ("time", "id", "from", "to", "pos", "reason")
-DET_COUNT, DET_SPEED_SUM, DET_INV_SPEED_SUM = range(3)
+DET_COUNT, DET_SPEED_SUM, DET_INV_SPEED_SUM, DET_OCCUPIED = range(4)
 """Detector accumulators det[interval, detector, lane, :]: vehicles that passed, the sum of
-their speeds [m/s] and of their inverse speeds [s/m] (detectors.py)."""
+their speeds [m/s] and of their inverse speeds [s/m], the time the detector was occupied
+(a vehicle's body, front bumper x to x - length, over it) [s] (detectors.py)."""

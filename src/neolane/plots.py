@@ -116,8 +116,8 @@ def heatmap(rec: Recording, path: str | Path, n_lanes: int, length: float, title
 
 
 def fundamental_diagram(det_table: dict, path: str | Path, title: str, idm=None) -> None:
-    """Flow [veh/h] against density [veh/km] of every detector interval with passages, one
-    colour and marker per lane, with the IDM's noise-free equilibrium curve when ``idm``
+    """Flow [veh/h] against density [veh/km] of every detector interval in which a vehicle
+    passed or stood over the detector, one colour and marker per lane, with the IDM's noise-free equilibrium curve when ``idm``
     (settings.IDMParams) is given."""
     from neolane.detectors import idm_equilibrium
 
@@ -125,7 +125,7 @@ def fundamental_diagram(det_table: dict, path: str | Path, title: str, idm=None)
     fig, ax = plt.subplots(figsize=(8, 5.5))
     markers = "os^Dv<>p"
     for j, lane in enumerate(np.unique(det_table["lane"])):
-        m = (det_table["lane"] == lane) & (det_table["count"] > 0)
+        m = (det_table["lane"] == lane) & ((det_table["count"] > 0) | (det_table["density"] > 0))
         ax.scatter(det_table["density"][m], det_table["flow"][m], s=14, alpha=0.75,
                    color=OKABE_ITO[j % len(OKABE_ITO)], marker=markers[j % len(markers)],
                    label=f"lane {lane}")
@@ -137,7 +137,8 @@ def fundamental_diagram(det_table: dict, path: str | Path, title: str, idm=None)
     ax.set_ylabel("flow [veh/h]")
     intervals = np.unique(det_table["time_end"] - det_table["time_start"])
     ax.set_title(f"Fundamental diagram\n{title}\none point per detector, lane and "
-                 f"{intervals.max():g} s interval (density k = q / v_s)", fontsize=9)
+                 f"{intervals.max():g} s interval (density = occupancy / vehicle length)",
+                 fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -33,7 +33,8 @@ import numpy as np
 from neolane.arrivals import schedule
 from neolane.engine import Recording
 from neolane.layout import (
-    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_SPEED_SUM, DISTANCE, EARLY_CHANGES,
+    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DISTANCE,
+    EARLY_CHANGES,
     EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, FCD_COLUMNS, GUARD,
     HUMAN, INCIDENT, INCIDENT_EXIT, LANE_CHANGES, LC_COLUMNS, MAIN, N_METRICS, N_PER_CLASS,
     RAMP, REASON_DOWNSTREAM, REASON_MANDATORY, REASON_SPEED, REDUCED_INSERT, RELEASED,
@@ -483,6 +484,15 @@ def dwell(spec: RunSpec, veh: Vehicle, direction: int, g: float) -> float:
     return need
 
 
+def covered_time(x: float, x_new: float, pos: float, length: float, dt: float) -> float:
+    """Time [s] of a step dt [s] in which a vehicle whose front moves linearly from x to
+    x_new [m] covers the point pos [m] with its body (pos <= front < pos + length)."""
+    if x_new == x:
+        return dt if pos <= x < pos + length else 0.0
+    start, end = max(x, pos), min(x_new, pos + length)
+    return dt * (end - start) / (x_new - x) if end > start else 0.0
+
+
 # ---------------------------------------------------------------------------------------
 # Insertion
 # ---------------------------------------------------------------------------------------
@@ -547,7 +557,7 @@ class _Run:
         self.det = None
         if detectors is not None:
             n_int = max(1, math.ceil(spec.sim.horizon / detectors.interval - 1e-9))
-            self.det = np.zeros((n_int, len(detectors.positions), nl, 3))
+            self.det = np.zeros((n_int, len(detectors.positions), nl, 4))
 
     def count(self, cls: int, column: int, amount: float = 1.0) -> None:
         """Add to a per-class metric column (of the drain's scratch while draining)."""
@@ -666,9 +676,12 @@ class _Run:
     def detect_passages(self, lane_index: int, x: float, x_new: float, t: float) -> None:
         """Count a move from x to x_new [m] in the step from t [s] at every detector it
         passes (x < position <= x_new): in the interval of the crossing time (linear in
-        the step), with the step's mean speed (x_new - x) / dt."""
-        dt, det = self.dt, self.det
+        the step), with the step's mean speed (x_new - x) / dt; and the time the body
+        (front - length to front) covers each detector, in the interval of t."""
+        dt, det, length = self.dt, self.det, self.spec.idm.length
+        k_step = min(int(t / self.detectors.interval), det.shape[0] - 1)
         for d, pos in enumerate(self.detectors.positions):
+            det[k_step, d, lane_index, DET_OCCUPIED] += covered_time(x, x_new, pos, length, dt)
             if x < pos <= x_new:
                 speed = (x_new - x) / dt
                 t_cross = t + dt * (pos - x) / (x_new - x)

@@ -35,14 +35,14 @@ def write(rec: Recording, spec: RunSpec, opts: RunOptions, title: str) -> list[P
     written = []
     jobs = []
     if opts.detectors:
-        jobs.append(("detectors", lambda p: write_table(p, table(rec))))
+        jobs.append(("detectors", lambda p: write_table(p, table(rec, spec.idm.length))))
     if opts.heatmap:
         jobs.append(("heatmap", lambda p: plots.heatmap(
             rec, p, spec.road.n_lanes, spec.road.length, f"Speed heatmap: {title}",
             spec.idm.v0, spec.road.ramp_pos)))
     if opts.fd:
         jobs.append(("fd", lambda p: plots.fundamental_diagram(
-            table(rec), p, title, spec.idm)))
+            table(rec, spec.idm.length), p, title, spec.idm)))
     for key, job in jobs:
         path = Path(getattr(opts, key))
         try:

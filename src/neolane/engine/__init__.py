@@ -140,12 +140,12 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
 
 def detector_arrays(spec: RunSpec, detectors: "Detectors | None") -> tuple:
     """The kernel's detector arguments: positions [m] followed by +inf, and the zeroed
-    accumulators [intervals of the horizon, detectors, lanes, 3] (no detectors: None)."""
+    accumulators [intervals of the horizon, detectors, lanes, 4] (no detectors: None)."""
     if detectors is None:
         return None, None
     n_int = max(1, int(np.ceil(spec.sim.horizon / detectors.interval - 1e-9)))
     det_x = np.append(np.asarray(detectors.positions, np.float64), np.inf)
-    return det_x, np.zeros((n_int, len(detectors.positions), spec.road.n_lanes, 3))
+    return det_x, np.zeros((n_int, len(detectors.positions), spec.road.n_lanes, 4))
 
 
 def _columns(table: np.ndarray, names: tuple, float_cols: tuple) -> dict:

@@ -44,7 +44,8 @@ from neolane.controller.idm import idm_accel
 from neolane.controller.insertion import insert_speed
 from neolane.controller.phase import TARGET_LANE, lane_change_phase
 from neolane.layout import (
-    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_SPEED_SUM, DISTANCE, EARLY_CHANGES,
+    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DISTANCE,
+    EARLY_CHANGES,
     EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES, GUARD, HUMAN, INCIDENT_EXIT,
     LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED, REVERSAL_WINDOW, REVERSED,
     REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM, T_DRAIN, T_END, TRIP_QUANTILES,
@@ -78,7 +79,9 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     det[k, d, lane, :] (layout.DET_*) each vehicle (the incident vehicle included) whose
     front bumper passes det_x[d] (x < det_x[d] <= x') in a step before the end, k the
     det_interval [s] it passes in (the crossing time interpolated linearly in the step), its
-    speed the step's mean (x' - x) / dt. det_x and det None: no detectors (a specialisation
+    speed the step's mean (x' - x) / dt, and the time its body covers det_x[d] (front in
+    [det_x[d], det_x[d] + length), the motion linear in the step) into the interval of the
+    step's start. det_x and det None: no detectors (a specialisation
     compiled without the detector code: numba prunes ``if det is not None`` branches).
 
     Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
@@ -248,6 +251,11 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                                 det[k, d, ln, DET_SPEED_SUM] += vs
                                 det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
                                 det_next[i] = d + 1
+                        d = det_next[i] - 1  # the detectors passed that the body may cover
+                        while d >= 0 and det_x[d] + L > xi and not draining:
+                            det[min(int(t / det_interval), det.shape[0] - 1), d, ln,
+                                DET_OCCUPIED] += occupied(xi, xn, det_x[d], L, dt)
+                            d -= 1
                     x_lead_old = xi
                     v_lead_old = vi
                     x_lead_new = xn
@@ -357,6 +365,16 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     out[WAITING] = waiting
     out[INCIDENT_EXIT] = 1.0 if incident_exited else 0.0
     trip_quantiles(trip_tt[:n_trips], trip_cls[:n_trips], out)
+
+
+@njit(cache=True)
+def occupied(x, x_new, pos, length, dt):
+    """Time [s] in a step of dt [s] from front position x to x_new [m] (linear) during which
+    a body [front - length, front] covers pos [m], i.e. the front is in [pos, pos + length)."""
+    if x_new <= x:
+        return dt if pos <= x < pos + length else 0.0
+    overlap = min(x_new, pos + length) - max(x, pos)
+    return dt * overlap / (x_new - x) if overlap > 0.0 else 0.0
 
 
 @njit(cache=True)
