@@ -125,7 +125,8 @@ def fundamental_diagram(det_table: dict, path: str | Path, title: str, idm=None)
     fig, ax = plt.subplots(figsize=(8, 5.5))
     markers = "os^Dv<>p"
     for j, lane in enumerate(np.unique(det_table["lane"])):
-        m = (det_table["lane"] == lane) & ((det_table["count"] > 0) | (det_table["density"] > 0))
+        seen = (det_table["count"] > 0) | (det_table["density"] > 0)
+        m = (det_table["lane"] == lane) & seen
         ax.scatter(det_table["density"][m], det_table["flow"][m], s=14, alpha=0.75,
                    color=OKABE_ITO[j % len(OKABE_ITO)], marker=markers[j % len(markers)],
                    label=f"lane {lane}")

@@ -141,6 +141,9 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     free_end = p.road_length / v0  # free-flow travel times [s]
     free_ramp = p.road_ramp_pos / v0
     det_next = np.zeros(cap, np.int64)  # the index in det_x of each vehicle's next detector
+    det_watch = np.zeros(cap)  # the front position from which a vehicle needs the detectors
+    if det is not None:  # [m]: its next detector, -inf while its body covers one
+        det_watch[:] = det_x[0]
 
     for i in range(n_arr):
         cls[i + 1] = arr_cls[i]
@@ -156,6 +159,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
         if det is not None:
             while det_x[det_next[0]] <= x[0]:
                 det_next[0] += 1
+            det_watch[0] = -INF
     released = 0
     t_end = p.n_steps * dt
     incident_exited = False
@@ -241,21 +245,24 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
                         if vn < SLOW_SPEED:
                             out[col + SLOW_TIME] += dt
                     if det is not None:
-                        if not draining and xn >= det_x[det_next[i]]:
-                            vs = (xn - xi) / dt
-                            while xn >= det_x[det_next[i]]:
-                                d = det_next[i]
-                                tc = t + dt * (det_x[d] - xi) / (xn - xi)  # crossing time
-                                k = min(int(tc / det_interval), det.shape[0] - 1)
-                                det[k, d, ln, DET_COUNT] += 1.0
-                                det[k, d, ln, DET_SPEED_SUM] += vs
-                                det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
-                                det_next[i] = d + 1
-                        d = det_next[i] - 1  # the detectors passed that the body may cover
-                        while d >= 0 and det_x[d] + L > xi and not draining:
-                            det[min(int(t / det_interval), det.shape[0] - 1), d, ln,
-                                DET_OCCUPIED] += occupied(xi, xn, det_x[d], L, dt)
-                            d -= 1
+                        if xn >= det_watch[i]:
+                            if not draining and xn >= det_x[det_next[i]]:
+                                vs = (xn - xi) / dt
+                                while xn >= det_x[det_next[i]]:
+                                    d = det_next[i]
+                                    tc = t + dt * (det_x[d] - xi) / (xn - xi)  # crossing time
+                                    k = min(int(tc / det_interval), det.shape[0] - 1)
+                                    det[k, d, ln, DET_COUNT] += 1.0
+                                    det[k, d, ln, DET_SPEED_SUM] += vs
+                                    det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
+                                    det_next[i] = d + 1
+                            d = det_next[i] - 1  # the detectors passed that the body may cover
+                            while d >= 0 and det_x[d] + L > xi and not draining:
+                                det[min(int(t / det_interval), det.shape[0] - 1), d, ln,
+                                    DET_OCCUPIED] += occupied(xi, xn, det_x[d], L, dt)
+                                d -= 1
+                            d = det_next[i] - 1
+                            det_watch[i] = -INF if d >= 0 and det_x[d] + L > xn else det_x[d + 1]
                     x_lead_old = xi
                     v_lead_old = vi
                     x_lead_new = xn
