@@ -8,6 +8,9 @@ import math
 import numpy as np
 import pytest
 from helpers import small_spec
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_properties import specs
 
 from neolane import layout as L
 from neolane import metrics
@@ -22,7 +25,7 @@ DETECTORS = Detectors((100.0, 250.0, 400.0, 550.0), (0, 1, 2), 30.0)
 passage is between two recorded rows (record_every = 1)."""
 
 
-def trips_from_fcd(rec, dt: float):
+def trips_from_fcd(rec, dt: float, length: float = 800.0, ramp_pos: float = 600.0):
     """(class, travel time [s], free-flow distance [m]) of each vehicle that left the road
     before the end, from its first and last FCD rows (recorded every step): it entered at
     its first row's time and left in the step after its last row."""
@@ -35,7 +38,8 @@ def trips_from_fcd(rec, dt: float):
             continue
         first = fcd["time"][rows].min()
         ramp = fcd["route"][last] == L.RAMP
-        out.append((fcd["class"][last], fcd["time"][last] + dt - first, 600.0 if ramp else 800.0))
+        out.append((fcd["class"][last], fcd["time"][last] + dt - first,
+                    ramp_pos if ramp else length))
     return out
 
 
@@ -79,14 +83,16 @@ def test_single_vehicle_travel_time_is_the_free_flow_time():
 
 def test_single_vehicle_detector_values_by_hand():
     _, rec = single_vehicle()
-    t = table(rec)
+    t = table(rec, 5.0)
     # 2 intervals (60 s, then 40 s to the end at 100 s) x 2 detectors x 1 lane
     assert list(t["time_start"]) == [0.0, 0.0, 60.0, 60.0]
     assert list(t["time_end"]) == [60.0, 60.0, 100.0, 100.0]
     assert list(t["pos"]) == [100.0, 250.0, 100.0, 250.0]
     assert list(t["count"]) == [1, 1, 0, 0]
-    # one passage in 60 s at 20 m/s: q = 60 veh/h, k = q / v = 60 / 72 km/h = 0.8333 veh/km
+    # one passage in 60 s at 20 m/s: q = 60 veh/h; the 5 m body covers the detector for
+    # 0.25 s: occupancy 0.25 / 60, k = occupancy / 5 m = 0.8333 veh/km = q / v (60 / 72 km/h)
     assert t["flow"][:2] == pytest.approx([60.0, 60.0])
+    assert t["occupancy"][:2] == pytest.approx([0.25 / 60.0] * 2)
     assert t["speed_time_mean"][:2] == pytest.approx([20.0, 20.0])
     assert t["speed_space_mean"][:2] == pytest.approx([20.0, 20.0])
     assert t["density"][:2] == pytest.approx([1000.0 / 20.0 / 60.0] * 2)
@@ -120,7 +126,7 @@ def test_detector_counts_are_the_passages_of_the_trajectories(seed):
     assert expected.sum() > 100
     assert np.array_equal(got, expected)
     # the table: its counts sum to the same per detector and lane; flow x duration = count
-    t = table(rec)
+    t = table(rec, spec.idm.length)
     for d, xd in enumerate(DETECTORS.positions):
         for ln in DETECTORS.lanes:
             m = (t["pos"] == xd) & (t["lane"] == ln)
@@ -128,9 +134,17 @@ def test_detector_counts_are_the_passages_of_the_trajectories(seed):
     dur = t["time_end"] - t["time_start"]
     assert t["flow"] * dur / 3600.0 == pytest.approx(t["count"])
     seen = t["count"] > 0
-    # harmonic mean <= arithmetic mean; density = flow / space-mean speed
+    # harmonic mean <= arithmetic mean; occupancy in [0, 1]; density <= 1 / length
     assert np.all(t["speed_space_mean"][seen] <= t["speed_time_mean"][seen] + 1e-9)
-    assert t["density"][seen] == pytest.approx(t["flow"][seen] / 3.6 / t["speed_space_mean"][seen])
+    assert np.all((t["occupancy"] >= 0.0) & (t["occupancy"] <= 1.0 + 1e-12))
+    assert t["density"] == pytest.approx(t["occupancy"] / 5.0 * 1000.0)
+    # the occupied time is each vehicle's time with its front in [x_d, x_d + length)
+    occupied = rec.det[..., L.DET_OCCUPIED].sum(axis=(0, 2))
+    fcd = rec.fcd
+    for d, xd in enumerate(DETECTORS.positions):
+        samples = np.sum((fcd["pos"] >= xd) & (fcd["pos"] < xd + 5.0))
+        # sampled every step: each sample stands for dt, up to one step per passage
+        assert abs(occupied[d] - samples * spec.sim.dt) <= expected[:, d].sum() * spec.sim.dt
 
 
 def test_detectors_do_not_change_the_run():
@@ -139,6 +153,36 @@ def test_detectors_do_not_change_the_run():
     with_det = simulate_recorded(spec, 2, record_every=2, detectors=DETECTORS)
     assert np.array_equal(plain.metrics, with_det.metrics, equal_nan=True)
     assert np.array_equal(plain.fcd["pos"], with_det.fcd["pos"])
+
+
+def test_detectors_resume_through_run_steps_bit_for_bit():
+    """The detector state (det_next, det_watch) lives in the resumable State: the run
+    stepped 7 steps at a time gives the one-call run's accumulators bit for bit, a detector
+    under the stopped incident's body (700 m front, 5 m long) included."""
+    from neolane.arrivals import schedule
+    from neolane.controller.record import pack_run, pack_weights
+    from neolane.engine import detector_arrays
+    from neolane.engine.kernel import finish_run, init_state, new_state, run_steps
+
+    spec = small_spec(**RAMP_SPEC)
+    det = Detectors(DETECTORS.positions + (697.0,), DETECTORS.lanes, DETECTORS.interval)
+    whole = simulate_recorded(spec, 6, record_every=1000, detectors=det)
+    p, w, arr = pack_run(spec)[()], pack_weights(spec), schedule(spec, 6)
+    det_x, acc = detector_arrays(spec, det)
+    out = np.zeros(L.N_METRICS)
+    s = new_state(p, len(arr) + 1, L.N_METRICS)
+    init_state(p, arr.classes, arr.routes, np.int64(6), det_x, s)
+    n = np.zeros(1, np.int64)
+    while not run_steps(p, w, arr.times, arr.lanes, np.int64(6), out, 0, np.zeros((0, 8)), n,
+                        np.zeros((0, 6)), n, det_x, det.interval, acc, s, 7,
+                        np.zeros(0, np.int64)):
+        pass
+    finish_run(p, s, out)
+    assert np.array_equal(out, whole.metrics, equal_nan=True)
+    assert np.array_equal(acc, whole.det)
+    # the incident's body covers 697 m in its lane for the whole run: occupancy 1
+    t_end = whole.metrics[L.T_END]
+    assert acc[:, -1, spec.incident.lane, L.DET_OCCUPIED].sum() == pytest.approx(t_end)
 
 
 def test_setup_defaults_and_errors():
@@ -156,3 +200,25 @@ def test_setup_defaults_and_errors():
             setup(spec, 250.0, 60.0, **kwargs)
     with pytest.raises(ParamError, match="detector_spacing"):
         setup(spec, 1000.0, 60.0)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(spec=specs, seed=st.integers(0, 2 ** 31),
+       fractions=st.lists(st.floats(0.05, 0.75), min_size=1, max_size=4, unique=True),
+       interval=st.sampled_from([7.0, 30.0, 60.0]))
+def test_detectors_and_trips_agree_with_the_trajectories(spec, seed, fractions, interval):
+    """Any road, demand, model and incident: the detector counts are the passages seen in
+    the trajectories (positions away from the exits, where a passage and an exit can share
+    an unrecorded step) and the trips are the vehicles that left, with their travel times."""
+    length = spec.road.length
+    det = Detectors(tuple(sorted(f * length for f in fractions)),
+                    tuple(range(spec.road.n_lanes)), interval)
+    rec = simulate_recorded(spec, seed, record_every=1, detectors=det)
+    assert np.array_equal(rec.det[..., L.DET_COUNT], passages_from_fcd(rec, det, spec.sim.dt))
+    trips = trips_from_fcd(rec, spec.sim.dt, length, spec.road.ramp_pos)
+    tt = sorted(t for _, t, _ in trips)
+    m = metrics.run_metrics(rec.metrics, spec.road.n_lanes)
+    assert m["trips_all"] == len(tt) == m["exited_all"]
+    if tt:
+        assert m["travel_time_all"] == pytest.approx(np.mean(tt), abs=1e-9)
+        assert m["travel_time_p90_all"] == pytest.approx(np.percentile(tt, 90), abs=1e-9)
