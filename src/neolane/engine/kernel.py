@@ -50,9 +50,9 @@ from neolane.controller.idm import idm_accel
 from neolane.controller.insertion import insert_speed
 from neolane.controller.phase import TARGET_LANE, lane_change_phase
 from neolane.layout import (
-    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_SPEED_SUM, DISTANCE, EARLY_CHANGES,
-    EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES, GUARD, HUMAN, INCIDENT_EXIT,
-    LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED, REVERSAL_WINDOW, REVERSED,
+    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DISTANCE,
+    EARLY_CHANGES, EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES, GUARD, HUMAN,
+    INCIDENT_EXIT, LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED, REVERSAL_WINDOW, REVERSED,
     REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM, T_DRAIN, T_END, TRIP_QUANTILES,
     TRIPS, TT_P50, TT_P50_ALL, TT_P90, TT_P90_ALL, TT_SUM, VEH_STEPS, WAITING,
 )
@@ -68,12 +68,14 @@ State = namedtuple("State", (
     "x", "v", "acc", "lane", "cls", "route", "next_lc", "last_from", "last_lc", "advice",
     "wish", "want", "order", "cnt", "queue", "q_head", "q_tail", "cands", "controlled",
     "lc_id", "lc_from", "lc_reason", "bc", "noise_key", "at_end", "t_in", "trip_tt",
-    "trip_cls", "det_next", "ctr", "clock"))
+    "trip_cls", "det_next", "det_watch", "ctr", "clock"))
 """The state of one run between steps (arrays only, so a batch stacks them): vehicles by
 id (cap = arrivals + 1 ids, then the front and back sentinels), the lanes' order lists,
 the insertion queues, the broadcast, scratch arrays of the lane-change phase, the
 accumulators at the end (a drain's snapshot), the insertion times and completed trips,
-each vehicle's next detector, ``ctr`` (CTR_* counters) and ``clock`` (CLOCK_* times [s])."""
+each vehicle's next detector (det_next, an index in det_x) and the front position [m]
+from which it needs the detectors (det_watch: its next detector, -inf while its body
+covers one), ``ctr`` (CTR_* counters) and ``clock`` (CLOCK_* times [s])."""
 CTR_STEP, CTR_RELEASED, CTR_INCIDENT_EXITED, CTR_DRAINING, CTR_DONE, CTR_N_TRIPS = range(6)
 CLOCK_T_END, CLOCK_T_LAST = range(2)
 
@@ -92,7 +94,7 @@ def state_at(b, r):
                  b.cnt[r], b.queue[r], b.q_head[r], b.q_tail[r], b.cands[r], b.controlled[r],
                  b.lc_id[r], b.lc_from[r], b.lc_reason[r], b.bc[r], b.noise_key[r],
                  b.at_end[r], b.t_in[r], b.trip_tt[r], b.trip_cls[r], b.det_next[r],
-                 b.ctr[r], b.clock[r])
+                 b.det_watch[r], b.ctr[r], b.clock[r])
 
 
 @njit(cache=True)
@@ -115,7 +117,10 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     det[k, d, lane, :] (layout.DET_*) each vehicle (the incident vehicle included) whose
     front bumper passes det_x[d] (x < det_x[d] <= x') in a step before the end, k the
     det_interval [s] it passes in (the crossing time interpolated linearly in the step), its
-    speed the step's mean (x' - x) / dt; det.shape[0] == 0: no detectors.
+    speed the step's mean (x' - x) / dt, and the time its body covers det_x[d] (front in
+    [det_x[d], det_x[d] + length), the motion linear in the step) into the interval of the
+    step's start. det_x and det None: no detectors (a specialisation
+    compiled without the detector code: numba prunes ``if det is not None`` branches).
 
     Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
     sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
@@ -142,7 +147,7 @@ def new_state(p, cap, n_metrics):
                  np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
                  np.empty(BC_SPEEDS + nl), np.empty(cap, np.uint64), np.empty(n_metrics),
                  np.empty(cap), np.empty(cap), np.empty(cap, np.int64), np.empty(cap, np.int64),
-                 np.empty(6, np.int64), np.empty(2))
+                 np.empty(cap), np.empty(6, np.int64), np.empty(2))
 
 
 @njit(cache=True)
@@ -180,6 +185,9 @@ def init_state(p, arr_cls, arr_route, seed, det_x, s):
     s.at_end[:] = 0.0  # the accumulators at the end, kept through a drain
     s.t_in[:] = 0.0  # insertion time [s]
     s.det_next[:] = 0  # the index in det_x of each vehicle's next detector
+    s.det_watch[:] = INF  # no detectors: never needed
+    if det_x is not None:
+        s.det_watch[:] = det_x[0]
     for i in range(arr_cls.shape[0]):
         s.cls[i + 1] = arr_cls[i]
         s.route[i + 1] = arr_route[i]
@@ -191,8 +199,10 @@ def init_state(p, arr_cls, arr_route, seed, det_x, s):
         s.order[p.incident_lane, 1] = 0
         s.order[p.incident_lane, 2] = back
         s.cnt[p.incident_lane] = 1
-        while det_x[s.det_next[0]] <= s.x[0]:
-            s.det_next[0] += 1
+        if det_x is not None:
+            while det_x[s.det_next[0]] <= s.x[0]:
+                s.det_next[0] += 1
+            s.det_watch[0] = -INF  # its body may cover a detector
     s.ctr[:] = 0
     s.ctr[CTR_STEP] = -1
     s.clock[CLOCK_T_END] = p.n_steps * p.sim_dt
@@ -214,7 +224,8 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     controlled, lc_id, lc_from, lc_reason, bc = (s.controlled, s.lc_id, s.lc_from, s.lc_reason,
                                                  s.bc)
     noise_key, at_end, ctr = s.noise_key, s.at_end, s.ctr
-    t_in, trip_tt, trip_cls, det_next = s.t_in, s.trip_tt, s.trip_cls, s.det_next
+    t_in, trip_tt, trip_cls = s.t_in, s.trip_tt, s.trip_cls
+    det_next, det_watch = s.det_next, s.det_watch
     n_arr = arr_t.shape[0]
     nl = p.road_n_lanes
     back = x.shape[0] - 1
@@ -231,7 +242,6 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     noise_scale = (math.sqrt(dt) if p.idm_noise_scaling == 0 else 1.0) * p.idm_accel_noise
     free_end = p.road_length / v0  # free-flow travel times [s]
     free_ramp = p.road_ramp_pos / v0
-    detecting = det.shape[0] > 0
     merging = p.lc_merge_distance > 0.0  # only then is any advice given
     released = ctr[CTR_RELEASED]
     n_trips = ctr[CTR_N_TRIPS]
@@ -319,16 +329,25 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                         out[col + VEH_STEPS] += 1.0
                         if vn < SLOW_SPEED:
                             out[col + SLOW_TIME] += dt
-                    if detecting and not draining and xn >= det_x[det_next[i]]:
-                        vs = (xn - xi) / dt
-                        while xn >= det_x[det_next[i]]:
-                            d = det_next[i]
-                            k = min(int((t + dt * (det_x[d] - xi) / (xn - xi)) / det_interval),
-                                    det.shape[0] - 1)
-                            det[k, d, ln, DET_COUNT] += 1.0
-                            det[k, d, ln, DET_SPEED_SUM] += vs
-                            det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
-                            det_next[i] = d + 1
+                    if det is not None:
+                        if xn >= det_watch[i]:
+                            if not draining and xn >= det_x[det_next[i]]:
+                                vs = (xn - xi) / dt
+                                while xn >= det_x[det_next[i]]:
+                                    d = det_next[i]
+                                    tc = t + dt * (det_x[d] - xi) / (xn - xi)  # crossing time
+                                    k = min(int(tc / det_interval), det.shape[0] - 1)
+                                    det[k, d, ln, DET_COUNT] += 1.0
+                                    det[k, d, ln, DET_SPEED_SUM] += vs
+                                    det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
+                                    det_next[i] = d + 1
+                            d = det_next[i] - 1  # the detectors passed that the body may cover
+                            while d >= 0 and det_x[d] + L > xi and not draining:
+                                det[min(int(t / det_interval), det.shape[0] - 1), d, ln,
+                                    DET_OCCUPIED] += occupied(xi, xn, det_x[d], L, dt)
+                                d -= 1
+                            d = det_next[i] - 1
+                            det_watch[i] = -INF if d >= 0 and det_x[d] + L > xn else det_x[d + 1]
                     x_lead_old = xi
                     v_lead_old = vi
                     x_lead_new = xn
@@ -460,6 +479,16 @@ def finish_run(p, s, out):
 
 
 @njit(cache=True)
+def occupied(x, x_new, pos, length, dt):
+    """Time [s] in a step of dt [s] from front position x to x_new [m] (linear) during which
+    a body [front - length, front] covers pos [m], i.e. the front is in [pos, pos + length)."""
+    if x_new <= x:
+        return dt if pos <= x < pos + length else 0.0
+    overlap = min(x_new, pos + length) - max(x, pos)
+    return dt * overlap / (x_new - x) if overlap > 0.0 else 0.0
+
+
+@njit(cache=True)
 def add_trip(out, c, tt, free, trip_tt, trip_cls, n):
     """Count a completed trip of class c (travel time tt, free-flow time free [s]) and keep
     its travel time at trip_tt[n]; returns n + 1."""
@@ -510,9 +539,7 @@ def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr, seeds, out):
         rec = np.zeros((0, 8))
         lcl = np.zeros((0, 6))
         counter = np.zeros(1, np.int64)
-        no_detectors = np.full(1, INF)
-        det = np.zeros((0, 1, 1, 3))
         n = n_arr[r]
         simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
                      arr_route[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter,
-                     no_detectors, 1.0, det)
+                     None, 1.0, None)

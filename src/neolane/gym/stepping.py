@@ -115,7 +115,7 @@ def reset_runs(rp, arr_cls, arr_route, seeds, out, b, which, n_slots):
         if not which[r]:
             continue
         s = state_at(b, r)
-        init_state(rp[r], arr_cls[r], arr_route[r], seeds[r], np.full(1, math.inf), s)
+        init_state(rp[r], arr_cls[r], arr_route[r], seeds[r], None, s)
         out[r, :] = 0.0
         n_slots[r] = 0
 
@@ -137,7 +137,7 @@ def step_runs(rp, cp, arr_t, arr_lane, seeds, out, b, override, actions, which, 
         counter = np.zeros(1, np.int64)
         done[r] = run_steps(rp[r], cp[r], arr_t[r], arr_lane[r], seeds[r], out[r], 0,
                             np.zeros((0, 8)), counter, np.zeros((0, 6)), counter,
-                            np.full(1, math.inf), 1.0, np.zeros((0, 1, 1, 3)), s, 1, ov)
+                            None, 1.0, None, s, 1, ov)
         nl = rp[r].road_n_lanes
         for k in range(slots.shape[1]):
             outcome[r, k] = NONE
