@@ -59,3 +59,11 @@ def local_incentive(v, lane, target, a_c, d_old, v_lead, a_c_new, d_new, vl, ls,
     """The symmetric MOBIL gain lambda_s (a~_c - a_c) + lambda_p ((a~_n - a_n) + (a~_o -
     a_o)) [m/s2] (the paper's model, ``mobil``; arguments: controller.models)."""
     return ls * (a_c_new - a_c) + w[W_LAMBDA_P] * (d_new + d_old)
+
+
+@njit(cache=True, inline="always")
+def dwell(direction, g, threshold, w):
+    """The wait [s] MOBIL asks of a wanted change before it is made: none (the symmetric
+    rules have no bias; controller.models.dwell). Passed with local_incentive, so that the
+    paper's model compiles no keep-right dwell."""
+    return 0.0

@@ -96,15 +96,17 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     if override.shape[0] > 0:  # a policy's requests: their own compilation (no cost without)
         return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, models.local_incentive, requested)
+                                advice, wish, override, models.local_incentive, models.dwell,
+                                requested)
     if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
         # the paper's model: compiled with no dispatch (controller.models)
         return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, mobil.local_incentive, no_request)
+                                advice, wish, override, mobil.local_incentive, mobil.dwell,
+                                no_request)
     return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled,
                             t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                            override, models.local_incentive, no_request)
+                            override, models.local_incentive, models.dwell, no_request)
 
 
 @njit(cache=True, inline="always")
@@ -127,19 +129,21 @@ def decisions(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, 
     none = np.zeros(0, np.int64)
     if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
         return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
-                      want, cands, advice, wish, none, mobil.local_incentive, no_request)
+                      want, cands, advice, wish, none, mobil.local_incentive, mobil.dwell,
+                      no_request)
     return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want,
-                  cands, advice, wish, none, models.local_incentive, no_request)
+                  cands, advice, wish, none, models.local_incentive, models.dwell,
+                  no_request)
 
 
 @njit(cache=True, inline="always")
 def decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override,
-                     local_incentive, request):
+                     local_incentive, dwell, request):
     """The phase with given model and request functions (compiled for each pair it is
     called with)."""
     n_cand = decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
-                    want, cands, advice, wish, override, local_incentive, request)
+                    want, cands, advice, wish, override, local_incentive, dwell, request)
     if n_cand == 0:
         return 0
     front_to_back(cands, n_cand, lane, x, out_id)
@@ -173,14 +177,15 @@ def _context(p, bc):
 
 @njit(cache=True, inline="always")
 def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want, cands,
-           advice, wish, override, local_incentive, request):
+           advice, wish, override, local_incentive, dwell, request):
     """Every eligible vehicle's decision on the state at t: want[i] = -1 / +1 for the
     better direction whose safe incentive exceeds the threshold; the deciding ids go to
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
     zone that does not move towards the ramp gets its merging advice, and the target-lane
     follower its yielding advice (controller.merging). With lc.persistence > 0 a vehicle
     changes only once the same direction has qualified at every decision for that long;
-    a keep-right change also waits for its model's dwell (keep_right.dwell).
+    a keep-right change also waits for the dwell its model asks (dwell: models.dwell, or
+    mobil.dwell, no wait, which the paper's model compiles with).
     request(override, i): a policy's requested direction for vehicle i, replacing the
     decision, persistence and dwell aside (lane_change_phase), or OVERRIDE_FREE."""
     nl = p.road_n_lanes
@@ -248,7 +253,7 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                     wish[i, 1] = t
                 need = persistence
                 if best_dir != 0:
-                    need = max(need, models.dwell(best_dir, best, threshold, w))
+                    need = max(need, dwell(best_dir, best, threshold, w))
                 if t - wish[i, 1] < need - 1e-9:
                     best_dir = 0
             if req != OVERRIDE_FREE:
