@@ -69,10 +69,7 @@ def test_store_ignores_duplicates_and_exports(tmp_path):
     assert sorted(exported) == sorted(r.key for r in runs)
 
 
-def _sweep_file(tmp_path, n_inflows=12, runs=36):
-    """A sweep of n_inflows x runs stopped-incident runs of 600 s: a few seconds of work
-    after its first commit even on an idle machine, so that a signal sent then finds it
-    still running (with 12 runs per inflow it could finish first on a loaded machine)."""
+def _sweep_file(tmp_path, n_inflows=12, runs=12):
     cfg = tmp_path / "big.toml"
     inflows = ", ".join(str(800 + 50 * i) for i in range(n_inflows))
     cfg.write_text(f'name = "big"\nruns = {runs}\n[base]\nscenario = "discretionary"\n'
@@ -82,9 +79,12 @@ def _sweep_file(tmp_path, n_inflows=12, runs=36):
 
 def _start(cfg, out):
     env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    # SIGINT at its default in the child: a test run started in the background (nohup, &)
+    # inherits SIGINT ignored, and Python then never raises KeyboardInterrupt
     return subprocess.Popen([sys.executable, "-m", "neolane.cli", "sweep", str(cfg), "--out",
                              str(out), "--jobs", "1"], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _wait_for_first_commit(out: Path, proc, timeout=60.0):
