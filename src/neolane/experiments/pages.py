@@ -172,6 +172,9 @@ def _why(name: str, verdict: str, studies: list) -> str | None:
     """The explaining row of a failing finding over a preset's studies: the row with the
     best verdict (ablations first on a tie), with its key number and the preset's on the
     study's design."""
+    ran = [study for study, _ in studies]
+    if not ran:
+        return "not explained yet: no ablation or sensitivity study of this preset was run"
     hits = []
     for study, rows in studies:
         hit = explain(name, rows)
@@ -185,7 +188,9 @@ def _why(name: str, verdict: str, studies: list) -> str | None:
             study, b = better[0]
             return (f"on the {study} study's smaller design the preset itself gives "
                     f"{b.verdict} ({b.key}); no row improves on that")
-        return "no ablation or sensitivity row improves its verdict"
+        missing = [s for s in ("ablations", "sensitivity") if s not in ran]
+        return (f"no row of the {' or '.join(ran)} study improves its verdict"
+                + (f" (the {' and '.join(missing)} study not run yet)" if missing else ""))
     _, study, (row, f), base = max(hits, key=lambda h: h[0])  # first of the best
     return (f"{f.verdict} with {row.variation.label} ({study}): {f.key}, against "
             f"{base.key} ({base.verdict}) on that study's design")
