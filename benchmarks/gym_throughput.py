@@ -96,14 +96,15 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--warmup", type=int, default=600, help="steps before timing (150 s)")
-    parser.add_argument("--highway-steps", type=int, default=20)
+    parser.add_argument("--highway-steps", type=int, default=20,
+                        help="highway-v0 steps to time (0: skip highway-env)")
     args = parser.parse_args()
     numba.set_num_threads(1)
     print(f"machine: {platform.processor() or platform.machine()}, python "
           f"{platform.python_version()}, numba {numba.__version__}, one thread")
     vec = vector_env_rate(args.batch, args.steps, args.warmup)
     eng = engine_rate(min(args.batch, 32))
-    hw = highway_rate(args.highway_steps)
+    hw = highway_rate(args.highway_steps) if args.highway_steps > 0 else None
     result = {"vector_env": vec, "engine_vehicle_steps_per_s": eng, "highway_v0": hw}
     print(json.dumps(result, indent=2))
     print(f"vector env (batch {args.batch}): {vec['decisions_per_s']:.3g} CAV decisions/s "
