@@ -336,10 +336,10 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                                 while xn >= det_x[det_next[i]]:
                                     d = det_next[i]
                                     tc = t + dt * (det_x[d] - xi) / (xn - xi)  # crossing time
-                                    k = min(int(tc / det_interval), det.shape[0] - 1)
-                                    det[k, d, ln, DET_COUNT] += 1.0
-                                    det[k, d, ln, DET_SPEED_SUM] += vs
-                                    det[k, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
+                                    iv = min(int(tc / det_interval), det.shape[0] - 1)
+                                    det[iv, d, ln, DET_COUNT] += 1.0
+                                    det[iv, d, ln, DET_SPEED_SUM] += vs
+                                    det[iv, d, ln, DET_INV_SPEED_SUM] += 1.0 / vs
                                     det_next[i] = d + 1
                             d = det_next[i] - 1  # the detectors passed that the body may cover
                             while d >= 0 and det_x[d] + L > xi and not draining:
