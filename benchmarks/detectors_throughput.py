@@ -40,8 +40,8 @@ def prepared(run, with_detectors: bool) -> tuple:
     det_x, acc = detector_arrays(spec, det)
     rec, lcl, n = np.zeros((0, 8)), np.zeros((0, 6)), np.zeros(1, np.int64)
     return (pack_run(spec)[()], pack_weights(spec), arr.times, arr.lanes, arr.classes,
-            arr.routes, np.int64(seed), np.zeros(L.N_METRICS), 0, rec, n, lcl, n, det_x,
-            det.interval if det else 1.0, acc)
+            arr.routes, arr.desired_speeds, np.int64(seed), np.zeros(L.N_METRICS), 0, rec, n,
+            lcl, n, det_x, det.interval if det else 1.0, acc)
 
 
 def best_times(runs, rounds: int) -> tuple[float, float, float]:

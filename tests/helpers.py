@@ -85,8 +85,9 @@ def on_road_at_end(rec):
     return int(np.sum(last & (fcd["class"] != INCIDENT)))
 
 
-def idm(gap, v, vl):
-    """IDM acceleration written out by hand with the paper's parameters (v0 = 20 m/s,
-    T = 1.2 s, a = 1.5 m/s^2, b = 2 m/s^2, delta = 4, s0 = 2 m); independent of the engine."""
+def idm(gap, v, vl, v0=20.0):
+    """IDM acceleration written out by hand with the paper's parameters (v0 = 20 m/s unless
+    given, T = 1.2 s, a = 1.5 m/s^2, b = 2 m/s^2, delta = 4, s0 = 2 m); independent of the
+    engine."""
     s = max(0.0, v * 1.2 + v * (v - vl) / (2 * math.sqrt(1.5 * 2.0))) + 2.0
-    return 1.5 * (1 - (v / 20) ** 4 - (s / gap) ** 2)
+    return 1.5 * (1 - (v / v0) ** 4 - (s / gap) ** 2)

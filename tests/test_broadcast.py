@@ -114,12 +114,12 @@ def test_full_criterion_by_hand():
     # target lane 1: leader at 700 m at 19 m/s, follower at 550 m at 17 m/s.
     # broadcast: tail at 1400 m, v_avg = (3, 15) in lanes 0, 1; weights (1, 1, 100, 0)
     x, v = 600.0, 18.0
-    a_c, d_old = current_lane_terms(x, v, 640.0, 16.0, 560.0, 18.0, 5.0, *IDM, True)
+    a_c, d_old = current_lane_terms(x, v, 640.0, 16.0, 560.0, 18.0, 5.0, IDM[0], *IDM, True)
     bc = (1.0, 1500.0, 1400.0, 3.0, 15.0, 3.0, 15.0)
     road = (5.0, 4.0, math.inf, math.inf, 1000.0, 100.0, 0.0, 0.0)
     w = weights(lambda_s=1.0, lambda_p=1.0, lambda_d=100.0, lambda_m=0.0)
-    g, safe, reason = incentive(x, v, 0, 1, a_c, d_old, 16.0, 700.0, 19.0, 550.0, 17.0, False,
-                                w, bc, road, IDM, models.local_incentive)
+    g, safe, reason = incentive(x, v, 0, 1, a_c, d_old, 16.0, 700.0, 19.0, 550.0, 17.0, IDM[0],
+                                False, w, bc, road, IDM, models.local_incentive)
     g_ego = idm(95.0, 18.0, 19.0) - idm(35.0, 18.0, 16.0)
     g_nb = (idm(45.0, 17.0, 18.0) - idm(145.0, 17.0, 19.0)) + \
         (idm(75.0, 18.0, 16.0) - idm(35.0, 18.0, 18.0))
@@ -129,8 +129,8 @@ def test_full_criterion_by_hand():
     assert reason == 2  # downstream dominates
     # the same change without NEO weights is the plain MOBIL value
     w = weights(lambda_s=1.0, lambda_p=1.0, lambda_d=0.0, lambda_m=0.0)
-    g2, _, reason2 = incentive(x, v, 0, 1, a_c, d_old, 16.0, 700.0, 19.0, 550.0, 17.0, False,
-                               w, bc, road, IDM, models.local_incentive)
+    g2, _, reason2 = incentive(x, v, 0, 1, a_c, d_old, 16.0, 700.0, 19.0, 550.0, 17.0, IDM[0],
+                                 False, w, bc, road, IDM, models.local_incentive)
     assert g2 == pytest.approx(g_ego + g_nb, abs=1e-12) and reason2 == 0
 
 
@@ -140,19 +140,19 @@ def test_full_criterion_routed_with_annealing_and_realignment():
     # x_int = 1200 + 15 (1200 - 1700) / (5 - 15) = 1950 > 1900 - 100: realign to the tail
     x, v = 1200.0, 15.0
     inf = math.inf
-    a_c, d_old = current_lane_terms(x, v, inf, 0.0, -inf, 0.0, 5.0, *IDM, False)
+    a_c, d_old = current_lane_terms(x, v, inf, 0.0, -inf, 0.0, 5.0, IDM[0], *IDM, False)
     bc = (1.0, 1700.0, 1500.0, 15.0, 5.0, 5.0, 15.0)
     road = (5.0, 4.0, math.inf, 1900.0, 1000.0, 100.0, 0.0, 0.0)
     w = weights(lambda_s=1.0, lambda_p=0.0, lambda_d=0.0, lambda_m=100.0, realign=True)
-    g, safe, reason = incentive(x, v, 1, 0, a_c, d_old, 0.0, inf, 0.0, -inf, 0.0, True, w, bc,
-                                road, IDM, models.local_incentive)
+    g, safe, reason = incentive(x, v, 1, 0, a_c, d_old, 0.0, inf, 0.0, -inf, 0.0, IDM[0], True,
+                                w, bc, road, IDM, models.local_incentive)
     # both lanes free: g_ego = 0; lane 1 virtual vehicle realigned to 1500 - 1200 = 300 m
     g_mand = idm(inf, 15.0, 0.0) - idm(300.0, 15.0, 0.0)
     assert safe and reason == 1
     assert g == pytest.approx(100.0 * g_mand, abs=1e-9)
     # without realignment the virtual vehicle stays at the ramp, 700 m ahead
     w = weights(lambda_s=1.0, lambda_p=0.0, lambda_d=0.0, lambda_m=100.0)
-    g_plain, _, _ = incentive(x, v, 1, 0, a_c, d_old, 0.0, inf, 0.0, -inf, 0.0, True, w, bc,
-                              road, IDM, models.local_incentive)
+    g_plain, _, _ = incentive(x, v, 1, 0, a_c, d_old, 0.0, inf, 0.0, -inf, 0.0, IDM[0], True,
+                              w, bc, road, IDM, models.local_incentive)
     assert g_plain == pytest.approx(100.0 * (idm(inf, 15.0, 0.0) - idm(700.0, 15.0, 0.0)))
     assert g > g_plain > 0

@@ -14,7 +14,7 @@ import pytest
 
 from neolane.experiments.executor import batch_sizes, execute
 from neolane.experiments.grid import expand, load_sweep
-from neolane.experiments.store import Store
+from neolane.experiments.store import COLUMN_NAMES, Store
 
 BASE = {"scenario": "discretionary", "incident": "stopped", "horizon": 30.0}
 
@@ -119,3 +119,33 @@ def test_a_new_store_is_complete_or_absent(tmp_path):  # siblings of 1, 2
     with pytest.raises(Exception, match="file not found"):
         Store(tmp_path / "none.duckdb", create=False)
     assert not (tmp_path / "none.duckdb").exists()
+
+
+def test_a_store_older_than_a_setting_gets_its_column_and_keeps_its_runs(tmp_path):
+    """A store written before idm.v0_spread existed (its column missing) opens, gets the
+    column filled with the default the runs ran with, and its runs keep their keys: a
+    sweep of the same points runs nothing again, and a new spread runs anew."""
+    import duckdb
+
+    from neolane.experiments.replay import find
+
+    path = tmp_path / "old.duckdb"
+    runs = expand(BASE, {"inflow": [800.0, 1000.0]}, [1, 2])
+    with Store(path) as store:
+        assert execute(runs, store, jobs=1, progress=False) == 4
+    con = duckdb.connect(str(path))
+    con.execute("ALTER TABLE runs DROP COLUMN idm_v0_spread")  # as an older version wrote it
+    con.close()
+    with Store(path) as store:
+        assert store.count() == 4
+        assert execute(runs, store, jobs=1, progress=False) == 0
+        assert find(store, runs[0].key).spec.idm.v0_spread == 0.0
+        spread = expand({**BASE, "idm.v0_spread": 0.1}, {"inflow": [800.0]}, [1])
+        assert spread[0].key not in {r.key for r in runs}
+        assert execute(spread, store, jobs=1, progress=False) == 1
+    con = duckdb.connect(str(path), read_only=True)
+    names = [d[0] for d in con.execute("SELECT * FROM runs LIMIT 0").description]
+    values = con.execute("SELECT idm_v0_spread FROM runs ORDER BY idm_v0_spread").fetchall()
+    con.close()
+    assert names == COLUMN_NAMES
+    assert values == [(0.0,)] * 4 + [(0.1,)]

@@ -54,9 +54,9 @@ def gain(x, v, lane, target, cur, new, model=KEEP_RIGHT, routed=False, bc=NO_BC,
     (xl, vl), (xf, vf) = cur[0] or (INF, 0.0), cur[1] or (-INF, 0.0)
     (xl2, vl2), (xf2, vf2) = new[0] or (INF, 0.0), new[1] or (-INF, 0.0)
     polite = w[column("lambda_p")] != 0.0
-    a_c, d_old = current_lane_terms(x, v, xl, vl, xf, vf, 5.0, *IDM, polite)
-    return incentive(x, v, lane, target, a_c, d_old, vl, xl2, vl2, xf2, vf2, routed, w, bc,
-                     road, IDM, models.local_incentive)
+    a_c, d_old = current_lane_terms(x, v, xl, vl, xf, vf, 5.0, IDM[0], *IDM, polite)
+    return incentive(x, v, lane, target, a_c, d_old, vl, xl2, vl2, xf2, vf2, IDM[0], routed, w,
+                     bc, road, IDM, models.local_incentive)
 
 
 # --- (a) free road: the keep-right directive ------------------------------------------

@@ -46,7 +46,7 @@ def test_engine_equals_reference_with_every_option_on(seed):
         "cav.lc_model": "mobil-keep-right", "human.lc_model": "mobil-keep-right",
         "cav.lambda_d": 100.0, "cav.lambda_m": 100.0, "cav.realign": True,
         "cav.lambda_d_routed": 0.0, "cav.downstream_scope": "incident-lane",
-        "lc.cooldown": 2.0})
+        "lc.cooldown": 2.0, "idm.v0_spread": 0.15})
     eng = engine.simulate_recorded(spec, seed, record_every=2)
     ref = run_reference(spec, seed, record_every=2)
     _same(eng, ref)

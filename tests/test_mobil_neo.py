@@ -9,57 +9,58 @@ from neolane.controller import neo
 from neolane.controller.mobil import current_lane_terms, target_lane_terms
 
 P = (20.0, 1.2, 1.5, 2.0, 4.0, 2.0)  # v0, T, a, b, delta, s0
+PF = (P[0], *P)  # v0 of the ego, v0 of the follower, T, a, b, delta, s0
 L = 5.0
 INF = math.inf
 
 
 def test_current_lane_terms_values():
     # ego at 100 m, 15 m/s; leader at 140 m, 10 m/s; old follower at 70 m, 18 m/s
-    a_c, d_old = current_lane_terms(100.0, 15.0, 140.0, 10.0, 70.0, 18.0, L, *P, True)
+    a_c, d_old = current_lane_terms(100.0, 15.0, 140.0, 10.0, 70.0, 18.0, L, *PF, True)
     assert a_c == pytest.approx(idm(35.0, 15.0, 10.0), abs=1e-12)
     assert d_old == pytest.approx(idm(65.0, 18.0, 10.0) - idm(25.0, 18.0, 15.0), abs=1e-12)
 
 
 def test_missing_neighbours_give_free_road_and_zero_follower_gain():
-    a_c, d_old = current_lane_terms(100.0, 10.0, INF, 0.0, -INF, 0.0, L, *P, True)
+    a_c, d_old = current_lane_terms(100.0, 10.0, INF, 0.0, -INF, 0.0, L, *PF, True)
     assert a_c == pytest.approx(1.5 * (1 - 0.5 ** 4), abs=1e-12)
     assert d_old == 0.0
-    a_new, d_new, safe = target_lane_terms(100.0, 10.0, INF, 0.0, -INF, 0.0, L, 4.0, INF, *P, True)
+    a_new, d_new, safe = target_lane_terms(100.0, 10.0, INF, 0.0, -INF, 0.0, L, 4.0, INF, *PF, True)
     assert (a_new, d_new, safe) == (pytest.approx(1.40625), 0.0, True)
 
 
 def test_without_politeness_the_follower_gains_are_zero_and_the_rest_unchanged():
-    ego = (100.0, 15.0, 140.0, 10.0, 70.0, 18.0, L, *P)
+    ego = (100.0, 15.0, 140.0, 10.0, 70.0, 18.0, L, *PF)
     a_c, d_old = current_lane_terms(*ego, True)
     assert current_lane_terms(*ego, False) == (a_c, 0.0) and d_old != 0.0
-    tgt = (100.0, 20.0, INF, 0.0, 30.0, 20.0, L, 4.0, INF, *P)
+    tgt = (100.0, 20.0, INF, 0.0, 30.0, 20.0, L, 4.0, INF, *PF)
     a_new, d_new, safe = target_lane_terms(*tgt, True)
     assert target_lane_terms(*tgt, False) == (a_new, 0.0, safe) and d_new != 0.0
-    unsafe = (100.0, 20.0, INF, 0.0, 90.0, 20.0, L, 4.0, INF, *P)
+    unsafe = (100.0, 20.0, INF, 0.0, 90.0, 20.0, L, 4.0, INF, *PF)
     assert target_lane_terms(*unsafe, True)[1:] == (0.0, False)
 
 
 def test_new_follower_forced_to_brake_hard_is_unsafe():
     # follower 5 m behind the ego's rear at the same 20 m/s: a~_n = -1.5 (26/5)^2 = -40.6
-    _, _, safe = target_lane_terms(100.0, 20.0, INF, 0.0, 90.0, 20.0, L, 4.0, INF, *P, True)
+    _, _, safe = target_lane_terms(100.0, 20.0, INF, 0.0, 90.0, 20.0, L, 4.0, INF, *PF, True)
     assert not safe
     # 65 m behind: a~_n = -1.5 (26/65)^2 = -0.24 >= -4: safe
-    _, d_new, safe = target_lane_terms(100.0, 20.0, INF, 0.0, 30.0, 20.0, L, 4.0, INF, *P, True)
+    _, d_new, safe = target_lane_terms(100.0, 20.0, INF, 0.0, 30.0, 20.0, L, 4.0, INF, *PF, True)
     assert safe
     assert d_new == pytest.approx(-1.5 * (26 / 65) ** 2 - 0.0, abs=1e-12)
 
 
 def test_overlap_with_a_new_neighbour_is_unsafe():
     # a leader at 104 m has its rear at 99 m, behind the ego's front at 100 m: overlap
-    _, _, safe = target_lane_terms(100.0, 0.0, 104.0, 0.0, -INF, 0.0, L, 4.0, INF, *P, True)
+    _, _, safe = target_lane_terms(100.0, 0.0, 104.0, 0.0, -INF, 0.0, L, 4.0, INF, *PF, True)
     assert not safe
 
 
 def test_ego_forced_to_brake_hard_is_unsafe_only_with_the_ego_check():
     # cutting in 10 m behind a stopped leader at 20 m/s: MOBIL checks only the follower
-    a_new, _, safe = target_lane_terms(100.0, 20.0, 115.0, 0.0, -INF, 0.0, L, 4.0, INF, *P, True)
+    a_new, _, safe = target_lane_terms(100.0, 20.0, 115.0, 0.0, -INF, 0.0, L, 4.0, INF, *PF, True)
     assert safe and a_new < -4.0
-    _, _, safe = target_lane_terms(100.0, 20.0, 115.0, 0.0, -INF, 0.0, L, 4.0, 4.0, *P, True)
+    _, _, safe = target_lane_terms(100.0, 20.0, 115.0, 0.0, -INF, 0.0, L, 4.0, 4.0, *PF, True)
     assert not safe
 
 

@@ -202,10 +202,10 @@ def test_insertion_speed_grows_with_the_allowed_deceleration():
     default = pack_run(RunSpec())[()]
     for gap in np.linspace(2.0, 80.0, 40):
         for v_lead in (0.0, 5.0, 15.0):
-            v = [insert_speed(gap, v_lead, r) for r in records]
+            v = [insert_speed(gap, v_lead, r, 20.0) for r in records]
             assert v[0] <= v[1] <= v[2]
-            assert v[1] == insert_speed(gap, v_lead, default)  # none means b = 2 m/s2
-    assert insert_speed(20.0, 0.0, records[2]) > insert_speed(20.0, 0.0, records[0])
+            assert v[1] == insert_speed(gap, v_lead, default, 20.0)  # none means b = 2 m/s2
+    assert insert_speed(20.0, 0.0, records[2], 20.0) > insert_speed(20.0, 0.0, records[0], 20.0)
     both(small_spec(idm=dataclasses.replace(IDMParams(), insert_decel=4.0), inflow=1800.0), 5)
 
 

@@ -3,9 +3,10 @@
 For each case (discretionary stopped / slow incident, mandatory scenario; inflows 800 and
 1400 veh/h/lane; human-only and NEO at 20% penetration) both backends run the same seeds
 with acceleration noise off (SUMO does not reproduce it). Printed per case and engine:
-average speed (all vehicles, CAVs), lane changes and off-ramp failure rate, each as the
-mean over seeds with its 95% CI (``neolane.metrics.mean_ci``), and the relative difference
-SUMO vs engine. Also: reduced-speed insertions, waiting demand, the share of lane-change
+average speed (all vehicles, CAVs), lane changes and off-ramp failure rate, each over the
+seeds with its 95% interval (``neolane.metrics.interval``, by the metric's kind: t for
+speeds, bootstrap for counts, pooled Wilson for the failure rate), and the relative
+difference SUMO vs engine. Also: reduced-speed insertions, waiting demand, the share of lane-change
 requests SUMO refused and SUMO's collisions (vehicle-steps per run, the
 ``guard_activations`` column of the SUMO runs).
 
@@ -30,7 +31,7 @@ import numpy as np
 from neolane import scenarios
 from neolane.settings import drivers
 from neolane.engine import simulate
-from neolane.metrics import mean_ci, run_metrics
+from neolane.metrics import interval, run_metrics
 from neolane.settings import RunSpec
 
 INFLOWS = (800.0, 1400.0)
@@ -122,8 +123,8 @@ def main(argv=None) -> int:
                         continue
                     if key == "avg_speed_cav" and not neo:
                         continue
-                    ce = mean_ci([m[key] for m in me])
-                    cs = mean_ci([m[key] for m in ms])
+                    ce = interval(key, {k: [m[k] for m in me] for k in me[0]})
+                    cs = interval(key, {k: [m[k] for m in ms] for k in ms[0]})
                     lines.append(f"| {name} | {inflow:g} | {cav} | {label} | {_fmt(ce)} | "
                                  f"{_fmt(cs)} | {_rel(cs[0], ce[0])} |")
                 avg = lambda rows, k: float(np.mean([m[k] for m in rows]))  # noqa: E731

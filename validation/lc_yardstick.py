@@ -42,8 +42,11 @@ The same function, :func:`lc_metrics`, computes every figure of both simulators 
   reversed within 10 s (a change A -> B whose vehicle's next change is B -> A at most
   10 s later) and the changes within the first 250 m per vehicle.
 
-Each figure is the mean over seeds of the runs' values (runs without a denominator are
-skipped), with its 95% interval in the detail table.
+Each figure is over the seeds, with its 95% interval in the detail table: the two
+proportions (failure rate, share reversed) pooled over the seeds' counts with the
+seed-clustered Wilson interval, the other figures the mean of the runs' values (runs
+without a denominator skipped) with the percentile bootstrap interval (``neolane.stats``,
+as the engine's own tables): no interval leaves the figure's range.
 
     python -m validation.lc_yardstick --preset paper --preset realistic --out out/lcy.md
     python -m validation.lc_yardstick --seeds 3 --cases offramp-none --inflows 800
@@ -54,6 +57,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import dataclasses
 import math
 import multiprocessing
 import shutil
@@ -223,8 +227,9 @@ def _edge_of(edges, x: float) -> tuple[str, float]:
 def write_vehicles(spec, arrivals, t_end: float, path: Path, depart_speed: str = "max") -> int:
     """The route file of a native run: the incident vehicle, then every arrival with
     time <= t_end (depart = its time, departLane = its lane, departPos 0, departSpeed
-    ``depart_speed``; routed arrivals on ``main ramp``). Returns the number of arrivals
-    written."""
+    ``depart_speed``; routed arrivals on ``main ramp``; with idm.v0_spread > 0 its
+    speedFactor = its desired speed / v0, the engine's own driver). Returns the number of
+    arrivals written."""
     from neolane.backends import sumo_network as net
     from neolane.codes import RAMP
 
@@ -253,8 +258,10 @@ def write_vehicles(spec, arrivals, t_end: float, path: Path, depart_speed: str =
         if tk > t_end + 1e-9:
             break
         route = "to_ramp" if ramp and int(arrivals.routes[k]) == RAMP else "through"
+        factor = (f'speedFactor="{float(arrivals.desired_speeds[k]) / spec.idm.v0!r}" '
+                  if spec.idm.v0_spread > 0.0 else "")
         lines.append(f'    <vehicle id="v{k + 1}" type="human" route="{route}" depart="{tk!r}" '
-                     f'departLane="{int(arrivals.lanes[k])}" departPos="0" '
+                     f'departLane="{int(arrivals.lanes[k])}" departPos="0" {factor}'
                      f'departSpeed="{depart_speed}"/>')
         n += 1
     lines.append("</routes>")
@@ -420,13 +427,16 @@ def run_seed(case: str, inflow: float, seed: int, engines: list[tuple[str, dict]
     {label: lc_metrics + "entered", "t_end", "t_last", "wall"}, "checks": {...}}. SUMO
     mirrors the engine runs: its demand is the arrivals up to the first run's end (T_END),
     it simulates up to the latest last recorded state of the runs (later than T_END when a
-    run drains its routed vehicles), and vehicles SUMO inserts after T_END are not counted.
+    run drains its routed vehicles), vehicles SUMO inserts after T_END are not counted, and
+    with desired speeds that differ (idm.v0_spread > 0 in the first run) each SUMO vehicle
+    gets the first run's vehicle's (speedFactor).
     depart_speed: see :func:`sumo_native`."""
     from neolane import layout as L
     from neolane.experiments.grid import make_run
 
     results, checks = {}, {}
     t_end = t_stop = None
+    drivers_spread = 0.0
     for label, point in engines:
         t0 = time.time()
         spec, rec = engine_recorded(point, seed)
@@ -444,8 +454,12 @@ def run_seed(case: str, inflow: float, seed: int, engines: list[tuple[str, dict]
         results[label] = m
         if t_end is None:
             t_end = end
+            drivers_spread = spec.idm.v0_spread
         t_stop = m["t_last"] if t_stop is None else max(t_stop, m["t_last"])
     spec = make_run(sumo_point, seed).spec
+    if drivers_spread:  # SUMO drives the first engine run's drivers (their speedFactor)
+        spec = dataclasses.replace(spec, idm=dataclasses.replace(spec.idm,
+                                                                 v0_spread=drivers_spread))
     s = sumo_native(spec, seed, t_end, depart_speed=depart_speed, t_stop=t_stop)
     m = lc_metrics(s["fcd"], s["lane_changes"], routed_ids_of(s["arrivals"]),
                    fail_position(spec), entered_by=t_end)
@@ -456,6 +470,7 @@ def run_seed(case: str, inflow: float, seed: int, engines: list[tuple[str, dict]
     results[SUMO_LABEL] = m
     inc_rows = s["fcd"]["id"] == 0
     checks = {"sumo_stats": s["stats"], "sumo_written": s["written"],
+              "v0_spread": drivers_spread,
               "sumo_reasons": dict(s["reasons"]),
               "sumo_incident_changes": int(np.sum(s["lane_changes"]["id"] == 0)),
               "sumo_incident_lanes": sorted(set(s["fcd"]["lane"][inc_rows].tolist()))}
@@ -480,18 +495,31 @@ def _num(x: float, kind: str) -> str:
     return f"{100.0 * x:.1f}%" if kind == "pct" else f"{x:.2f}"
 
 
-def _mean(rows: list[dict], key: str) -> float:
-    from neolane.metrics import mean_ci
+PROPORTIONS = {"failure_rate": ("routed_failed", "routed_passed"),
+               "reversed_share": ("reversed", "changes")}
+"""Proportions (-> numerator and denominator counts): the Wilson interval of the counts
+pooled over seeds; every other figure: the percentile bootstrap over seeds (neolane.stats,
+as the engine's own tables)."""
 
-    return mean_ci([r[key] for r in rows])[0]
+
+def _interval(rows: list[dict], key: str):
+    """The mean (pooled for a proportion) and 95% interval of ``key`` over the seeds' rows."""
+    from neolane import stats
+
+    if key in PROPORTIONS:
+        num, den = PROPORTIONS[key]
+        return stats.pooled_proportion([r[num] for r in rows], [r[den] for r in rows])
+    return stats.bootstrap_interval([r[key] for r in rows])
+
+
+def _mean(rows: list[dict], key: str) -> float:
+    return _interval(rows, key).mean
 
 
 def tables(outcomes: list[dict], labels: list[str]) -> str:
     """The issue-style table (one row per case and inflow; per simulator: failure / LC
     per veh-km / LC per veh / reversed in 10 s / LC in first 250 m per veh) and the detail
-    table (means with 95% intervals, vehicles, routed vehicles past 1890 m)."""
-    from neolane.metrics import mean_ci
-
+    table (means with 95% intervals (_interval), vehicles, routed vehicles past 1890 m)."""
     groups: dict = {}
     for o in outcomes:
         for label, m in o["results"].items():
@@ -521,7 +549,7 @@ def tables(outcomes: list[dict], labels: list[str]) -> str:
                 continue
             cells = []
             for key, _, kind in METRIC_COLUMNS:
-                mean, lo, hi, n = mean_ci([r[key] for r in rows])
+                mean, lo, hi, n = _interval(rows, key)
                 if n == 0:
                     cells.append("-")
                 elif n == 1 or not math.isfinite(lo):
@@ -597,6 +625,9 @@ def main(argv=None) -> int:
                     help="SUMO departSpeed of the arrivals (default desired: the whole demand "
                          "enters, as in the engine; 'max' leaves ~13%% of it waiting at 1200 "
                          "veh/h/lane: see docs/lane_changes.md)")
+    ap.add_argument("--v0-spread", type=float, default=None,
+                    help="idm.v0_spread of every engine run (default: the preset's); SUMO "
+                         "drives the first engine run's drivers")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--out", default=None, help="also write the Markdown tables to this file")
     args = ap.parse_args(argv)
@@ -616,6 +647,8 @@ def main(argv=None) -> int:
             inflows = tuple(float(x) for x in args.inflows.split(","))
         for inflow in inflows:
             point = base_point(scenario, incident, inflow, args.horizon)
+            if args.v0_spread is not None:
+                point["idm.v0_spread"] = args.v0_spread
             engines, n = resolve_presets(point, presets)
             for note in n:
                 if note not in notes:
@@ -657,10 +690,12 @@ def main(argv=None) -> int:
                 warn.append(f"{o['case']} {o['inflow']:g} seed {o['seed']} {lab}: engine "
                             f"failures {m['engine_failures']} != from FCD {m['routed_failed']}")
     horizon = f"{args.horizon:g} s" if args.horizon else "the scenario's"
+    spreads = "/".join(sorted({f"{o['checks']['v0_spread']:g}" for o in outcomes}))
     argv_text = " ".join(sys.argv[1:] if argv is None else argv)
     text = (f"`python -m validation.lc_yardstick {argv_text}` ({version})\n\n"
             f"seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}), horizon {horizon}, humans only; "
             f"SUMO: native LC2013 (defaults, lcAssertive {SUMO_LC_ASSERTIVE:g}), sigma 0, "
+            f"desired speeds: the engine's (idm.v0_spread {spreads}), "
             f"departSpeed {args.depart_speed}, demand up to the engine run's end, simulated "
             f"to the engine runs' last state; failure = "
             f"routed vehicle not in lane 0 at ramp_pos - fail_offset; reversed = next change "

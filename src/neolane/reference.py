@@ -64,8 +64,9 @@ class Vehicle:
     applied in the last step, noise included [m/s2]; next_change: earliest time of its next
     lane change [s]; last_from, last_change: the lane left with its last change and when
     [s]; wish, wish_since: the direction wanted at the last decisions and since when [s]
-    (lc.persistence); entered: its insertion time [s]; cls: HUMAN / CAV / INCIDENT; route:
-    MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups find this very
+    (lc.persistence); entered: its insertion time [s]; v0: its desired speed [m/s] (the
+    incident vehicle's: idm.v0, its own speed is spec.incident.speed); cls: HUMAN / CAV /
+    INCIDENT; route: MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups find this very
     vehicle."""
 
     vid: int
@@ -81,6 +82,7 @@ class Vehicle:
     wish: int = 0
     wish_since: float = 0.0
     entered: float = 0.0
+    v0: float = math.nan
 
 
 # ---------------------------------------------------------------------------------------
@@ -114,11 +116,12 @@ def gap_between(leader: Vehicle | None, x: float, length: float) -> float:
     return leader.x - length - x
 
 
-def accel_behind(leader: Vehicle | None, x: float, v: float, p: IDMParams) -> float:
-    """Noise-free IDM acceleration [m/s2] at (x [m], v [m/s]) behind ``leader`` (or free)."""
+def accel_behind(leader: Vehicle | None, veh: Vehicle, p: IDMParams) -> float:
+    """Noise-free IDM acceleration [m/s2] of ``veh`` (its x, v, desired speed) behind
+    ``leader`` (or free)."""
     if leader is None:
-        return idm(math.inf, v, 0.0, p)
-    return idm(leader.x - p.length - x, v, leader.v, p)
+        return idm(math.inf, veh.v, 0.0, p, veh.v0)
+    return idm(leader.x - p.length - veh.x, veh.v, leader.v, p, veh.v0)
 
 
 def ballistic(x: float, v: float, acc: float, dt: float) -> tuple[float, float]:
@@ -168,7 +171,7 @@ def own_leader_follower(lane: list[Vehicle], ego: Vehicle):
 
 def ego_accel(ego: Vehicle, leader: Vehicle | None, p: IDMParams) -> float:
     """a_c (current lane) or ã_c (target lane): the ego's IDM acceleration [m/s2]."""
-    return accel_behind(leader, ego.x, ego.v, p)
+    return accel_behind(leader, ego, p)
 
 
 def old_follower_gain(ego: Vehicle, leader: Vehicle | None, follower: Vehicle | None,
@@ -177,8 +180,8 @@ def old_follower_gain(ego: Vehicle, leader: Vehicle | None, follower: Vehicle | 
     after the ego leaves; 0 without an old follower."""
     if follower is None:
         return 0.0
-    before = accel_behind(ego, follower.x, follower.v, p)
-    after = accel_behind(leader, follower.x, follower.v, p)
+    before = accel_behind(ego, follower, p)
+    after = accel_behind(leader, follower, p)
     return after - before
 
 
@@ -188,8 +191,8 @@ def new_follower_accels(ego: Vehicle, leader: Vehicle | None, follower: Vehicle 
     the ego cuts in; None without a new follower."""
     if follower is None:
         return None
-    before = accel_behind(leader, follower.x, follower.v, p)
-    after = accel_behind(ego, follower.x, follower.v, p)
+    before = accel_behind(leader, follower, p)
+    after = accel_behind(ego, follower, p)
     return before, after
 
 
@@ -254,19 +257,20 @@ def realign(h: float, ramp_pos: float, x_tail: float, x_int: float, x_safe: floa
     return h
 
 
-def mandatory_gain(h_old: float, h_new: float, v: float, p: IDMParams) -> float:
-    """g_mandatory = f(h_new, v, 0) - f(h_old, v, 0) [m/s2] (stopped virtual vehicles)."""
-    return idm(h_new, v, 0.0, p) - idm(h_old, v, 0.0, p)
+def mandatory_gain(h_old: float, h_new: float, v: float, p: IDMParams, v0: float) -> float:
+    """g_mandatory = f(h_new, v, 0) - f(h_old, v, 0) [m/s2] (stopped virtual vehicles; v0
+    [m/s]: the ego's desired speed)."""
+    return idm(h_new, v, 0.0, p, v0) - idm(h_old, v, 0.0, p, v0)
 
 
 def downstream_gain(x: float, v: float, bc: Broadcast, lane: int, target: int,
-                    p: IDMParams) -> float:
+                    p: IDMParams, v0: float) -> float:
     """g_downstream = f(h_d, v, v_avg[n]) - f(h_d, v, v_avg[o]) [m/s2], h_d = x_t - x;
-    0 at or past the tail."""
+    0 at or past the tail (v0 [m/s]: the ego's desired speed)."""
     h_d = bc.x_tail - x
     if h_d <= 0.0:
         return 0.0
-    return idm(h_d, v, bc.v_avg[target], p) - idm(h_d, v, bc.v_avg[lane], p)
+    return idm(h_d, v, bc.v_avg[target], p, v0) - idm(h_d, v, bc.v_avg[lane], p, v0)
 
 
 def detect(spec: RunSpec, lanes: list[list[Vehicle]], incident: Vehicle | None) -> Broadcast:
@@ -351,7 +355,7 @@ def incentive(spec: RunSpec, ego: Vehicle, target: int, cur_leader, cur_follower
             x_int = overtaking_point(ego.x, bc.x_head, bc.v_avg[inc_lane], bc.v_avg[side])
             h_old = realign(h_old, ramp, bc.x_tail, x_int, lc.x_safe)
             h_new = realign(h_new, ramp, bc.x_tail, x_int, lc.x_safe)
-        term_m = w.lambda_m * mandatory_gain(h_old, h_new, ego.v, p)
+        term_m = w.lambda_m * mandatory_gain(h_old, h_new, ego.v, p, ego.v0)
     if w.lc_model == "mobil-keep-right":
         term_s = keep_right_gain(spec, ego, target, cur_leader, cur_follower, new_leader,
                                  new_follower, lambda_s)
@@ -363,7 +367,7 @@ def incentive(spec: RunSpec, ego: Vehicle, target: int, cur_leader, cur_follower
     term_d = 0.0
     if lambda_d > 0.0 and bc.valid and downstream_applies(w, ego.lane, target,
                                                            spec.incident.lane):
-        term_d = lambda_d * downstream_gain(ego.x, ego.v, bc, ego.lane, target, p)
+        term_d = lambda_d * downstream_gain(ego.x, ego.v, bc, ego.lane, target, p, ego.v0)
     return term_s + term_m + term_d, change_reason(term_s, term_m, term_d)
 
 
@@ -399,11 +403,12 @@ def merging_advice(spec: RunSpec, lanes: list[list[Vehicle]], veh: Vehicle) -> f
     leader, follower = leader_follower(lanes[veh.lane - 1], veh.x)
     if follower is not None:
         gap_back = veh.x - p.length - follower.x
-        blocks = gap_back <= 0.0 or idm(gap_back, follower.v, veh.v, p) < -b_safe_of(spec, veh)
+        blocks = (gap_back <= 0.0 or idm(gap_back, follower.v, veh.v, p, follower.v0)
+                  < -b_safe_of(spec, veh))
         if (lc.yield_decel == 0.0 and gap_back < p.length and blocks
                 and follower.v >= veh.v - LET_PASS_MARGIN):
             return -lc.merge_decel
-    return max(-lc.merge_decel, accel_behind(leader, veh.x, veh.v, p))
+    return max(-lc.merge_decel, accel_behind(leader, veh, p))
 
 
 def keep_right_gain(spec: RunSpec, ego: Vehicle, target: int, cur_leader, cur_follower,
@@ -497,22 +502,22 @@ def covered_time(x: float, x_new: float, pos: float, length: float, dt: float) -
 # Insertion
 # ---------------------------------------------------------------------------------------
 
-def insertion_speed(lane: list[Vehicle], p: IDMParams) -> float | None:
-    """Speed [m/s] at which a vehicle enters a lane at x = 0: v0 in an empty lane, else
-    the largest of v0, v0 - 0.5, ..., 0 at which IDM behind the lane's last vehicle gives
-    an acceleration >= -insert_decel (none: -b); None (wait) when the gap is below s0 or
-    no speed qualifies."""
+def insertion_speed(lane: list[Vehicle], p: IDMParams, v0: float) -> float | None:
+    """Speed [m/s] at which a vehicle of desired speed v0 [m/s] enters a lane at x = 0: v0
+    in an empty lane, else the largest of v0, v0 - 0.5, ..., 0 at which IDM behind the
+    lane's last vehicle gives an acceleration >= -insert_decel (none: -b); None (wait)
+    when the gap is below s0 or no speed qualifies."""
     limit = p.b if p.insert_decel is None else p.insert_decel
     if not lane:
-        return p.v0
+        return v0
     last = lane[-1]
     gap = last.x - p.length
     if gap < p.s0:
         return None
     m = 0
     while True:
-        speed = max(0.0, p.v0 - m * INSERT_SPEED_STEP)
-        if idm(gap, speed, last.v, p) >= -limit:
+        speed = max(0.0, v0 - m * INSERT_SPEED_STEP)
+        if idm(gap, speed, last.v, p, v0) >= -limit:
             return speed
         if speed == 0.0:
             return None
@@ -547,7 +552,8 @@ class _Run:
         inc = spec.incident
         if inc.kind != "none":
             speed = 0.0 if inc.kind == "stopped" else inc.speed
-            self.incident = Vehicle(0, INCIDENT, MAIN, inc.lane, inc.pos, speed)
+            self.incident = Vehicle(0, INCIDENT, MAIN, inc.lane, inc.pos, speed,
+                                    v0=spec.idm.v0)
             self.lanes[inc.lane].append(self.incident)
         self.uses_bc = spec.reads_broadcast
         self.advice: dict[int, float] = {}  # vehicle id -> acceleration cap [m/s2]
@@ -601,7 +607,7 @@ class _Run:
                         if lc.yield_decel > 0.0 and follower is not None \
                                 and follower.cls != INCIDENT:
                             self.advise(follower, max(-lc.yield_decel, accel_behind(
-                                veh, follower.x, follower.v, spec.idm)))
+                                veh, follower, spec.idm)))
         wanted.sort(key=lambda item: (-item[0].x, item[0].lane))
         return wanted
 
@@ -649,7 +655,7 @@ class _Run:
                 if veh.cls == INCIDENT and spec.incident.kind == "stopped":
                     acc, x_new, v_new = 0.0, x, 0.0
                 else:
-                    v0 = spec.incident.speed if veh.cls == INCIDENT else p.v0
+                    v0 = spec.incident.speed if veh.cls == INCIDENT else veh.v0
                     if leader_old is None:
                         acc = idm(math.inf, v, 0.0, p, v0)
                     else:
@@ -723,13 +729,13 @@ class _Run:
 
     def trip(self, veh: Vehicle, t_exit: float, distance: float) -> None:
         """A trip of ``distance`` [m] completed at t_exit [s]: its travel time, and its
-        delay against the free-flow time distance / v0 (only trips done by the end)."""
+        delay against the free-flow time distance / (its v0) (only trips done by the end)."""
         if self.draining:
             return
         travel = t_exit - veh.entered
         self.count(veh.cls, TRIPS)
         self.count(veh.cls, TT_SUM, travel)
-        self.count(veh.cls, DELAY_SUM, travel - distance / self.spec.idm.v0)
+        self.count(veh.cls, DELAY_SUM, travel - distance / veh.v0)
         self.trips.append((veh.cls, travel))
 
     # 5 ---------------------------------------------------------------------------------
@@ -741,14 +747,15 @@ class _Run:
         arr = self.arrivals
         while self.released < len(arr) and arr.times[self.released] <= t_new + ARRIVAL_EPS:
             i = self.released
-            veh = Vehicle(i + 1, int(arr.classes[i]), int(arr.routes[i]), int(arr.lanes[i]))
+            veh = Vehicle(i + 1, int(arr.classes[i]), int(arr.routes[i]), int(arr.lanes[i]),
+                          v0=float(arr.desired_speeds[i]))
             self.queues[veh.lane].append(veh)
             self.released += 1
         p = self.spec.idm
         for lane_index, queue in enumerate(self.queues):
             if not queue:
                 continue
-            speed = insertion_speed(self.lanes[lane_index], p)
+            speed = insertion_speed(self.lanes[lane_index], p, queue[0].v0)
             if speed is None:
                 continue
             veh = queue.pop(0)
@@ -759,7 +766,7 @@ class _Run:
             self.count(veh.cls, ENTERED)
             if veh.route == RAMP:
                 self.count(veh.cls, ROUTED)
-            if speed < p.v0:
+            if speed < veh.v0:
                 self.acc[REDUCED_INSERT] += 1.0
 
     # 6 ---------------------------------------------------------------------------------

@@ -108,7 +108,8 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     out_from = np.empty(n, np.int64)
     out_reason = np.empty(n, np.int64)
     advice = np.full(cap, INF)  # never set: merging is refused in this backend
-    n_out = lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
+    v0 = np.full(cap + 2, p.idm_v0)  # idm.v0_spread is refused in this backend
+    n_out = lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                               controlled, t, bc, want, cands, out_id, out_from, out_reason,
                               advice, wish, np.zeros(0, np.int64))
     for c in range(n_out):
@@ -220,6 +221,9 @@ class NeoController:
                                  "speed advice (controller.merging); must be 0 there")
         if spec.sim.drain:
             raise ParamError("sim.drain: not supported by the SUMO backend; must be false")
+        if spec.idm.v0_spread > 0.0:
+            raise ParamError("idm.v0_spread: the SUMO backend drives every vehicle at idm.v0 "
+                             "(speedFactor 1); must be 0 there")
         self.execution = execution
 
         self.sumo = sumo if sumo is not None else import_sumo()
@@ -493,25 +497,32 @@ def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next
 # =======================================================================================
 
 def vtype_xml(spec: RunSpec, vid: str, max_speed: float, emergency_decel: float = 9.0,
-              lc_assertive: float = 1.0) -> str:
-    """A vType with SUMO's IDM set to the spec's table (speedFactor 1, no speed deviation)."""
+              lc_assertive: float = 1.0, speed_cap: float | None = None) -> str:
+    """A vType with SUMO's IDM set to the spec's table (speedFactor 1, no speed deviation),
+    desiredMaxSpeed ``max_speed`` [m/s]; its maxSpeed is ``speed_cap`` (default max_speed),
+    which a vehicle's own speedFactor > 1 needs above max_speed."""
     p = spec.idm
+    cap = max_speed if speed_cap is None else speed_cap
     return (f'    <vType id="{vid}" carFollowModel="IDM" accel="{p.a}" decel="{p.b}" '
             f'emergencyDecel="{max(emergency_decel, p.b)}" tau="{p.T}" minGap="{p.s0}" '
-            f'maxSpeed="{max_speed}" desiredMaxSpeed="{max_speed}" delta="{p.delta}" '
+            f'maxSpeed="{cap}" desiredMaxSpeed="{max_speed}" delta="{p.delta}" '
             f'stepping="{spec.sim.dt}" length="{p.length}" speedFactor="1" speedDev="0" '
             f'sigma="0" laneChangeModel="LC2013" lcAssertive="{lc_assertive}"/>')
 
 
 def types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Path:
     """``directory/types.rou.xml``: the vTypes "human" and "cav" (lcAssertive
-    ``lc_assertive``), "incident" when the spec has one (slow: maxSpeed = its speed), and
-    the route "through" along the main road (:func:`vtype_xml`)."""
+    ``lc_assertive``; with idm.v0_spread > 0 their maxSpeed is the largest desired speed,
+    v0 (1 + 2 v0_spread), so that a vehicle's speedFactor sets its own), "incident" when
+    the spec has one (slow: maxSpeed = its speed), and the route "through" along the main
+    road (:func:`vtype_xml`)."""
     from neolane.backends import sumo_network as net
 
     inc = spec.incident
-    lines = ["<routes>", vtype_xml(spec, "human", spec.idm.v0, lc_assertive=lc_assertive),
-             vtype_xml(spec, "cav", spec.idm.v0, lc_assertive=lc_assertive)]
+    cap = spec.idm.v0 * (1.0 + 2.0 * spec.idm.v0_spread)
+    lines = ["<routes>",
+             vtype_xml(spec, "human", spec.idm.v0, lc_assertive=lc_assertive, speed_cap=cap),
+             vtype_xml(spec, "cav", spec.idm.v0, lc_assertive=lc_assertive, speed_cap=cap)]
     if inc.kind == "slow":
         lines.append(vtype_xml(spec, "incident", inc.speed))
     elif inc.kind == "stopped":
@@ -597,7 +608,7 @@ def _engine_insertion(s, spec, p, arr, classes, queues, released, state, t_new) 
             j = int(np.argmin(np.where(m, xs, np.inf)))
             # SUMO inserts after its move: the last vehicle extrapolated at constant speed
             x_last = float(xs[j]) + float(vs[j]) * spec.sim.dt
-            speed = insert_speed(x_last - spec.idm.length, float(vs[j]), p)
+            speed = insert_speed(x_last - spec.idm.length, float(vs[j]), p, spec.idm.v0)
         else:
             speed = spec.idm.v0
         if speed < 0.0:

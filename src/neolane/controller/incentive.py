@@ -12,7 +12,8 @@ Arguments of :func:`incentive`:
 - x [m], v [m/s], lane, target: the ego and the lane pair;
 - a_c [m/s2], d_old [m/s2]: current-lane terms (mobil.current_lane_terms), v_lead [m/s]:
   the current leader's speed;
-- (xl, vl), (xf, vf): leader and follower in the target lane (+inf / -inf when missing);
+- (xl, vl), (xf, vf): leader and follower in the target lane (+inf / -inf when missing),
+  v0_f [m/s]: that follower's desired speed;
 - routed: heading for the off-ramp; w: the class's row of the per-class matrix as a
   tuple (controller.record.WEIGHT_COLUMNS);
 - bc = (valid, x_head, x_tail, v_avg_old, v_avg_new, v_avg_incident, v_avg_adjacent): the
@@ -20,7 +21,8 @@ Arguments of :func:`incentive`:
   lane and the lane next to it (the overtaking lane);
 - road = (veh_len, b_safe, b_safe_ego, ramp_pos, anneal_distance, x_safe, target_lane,
   incident_lane);
-- idm = (v0, T, a, b, delta, s0), the paper's IDM table.
+- idm = (v0, T, a, b, delta, s0), the paper's IDM table with the ego's own desired speed
+  v0 (idm.v0_spread).
 It returns (incentive [m/s2], safe, reason): the change is made when safe and the
 incentive exceeds the threshold.
 """
@@ -99,7 +101,7 @@ def dominant_reason(term_s, term_m, term_d):
 
 
 @njit(cache=True, inline="always")
-def incentive(x, v, lane, target, a_c, d_old, v_lead, xl, vl, xf, vf, routed, w, bc,
+def incentive(x, v, lane, target, a_c, d_old, v_lead, xl, vl, xf, vf, v0_f, routed, w, bc,
               road, idm, local_incentive):
     """(incentive [m/s2], safe, reason): the model's local incentive (a compiled function,
     controller.models) plus NEO's terms, on MOBIL's safety criterion. Other arguments as
@@ -107,7 +109,8 @@ def incentive(x, v, lane, target, a_c, d_old, v_lead, xl, vl, xf, vf, routed, w,
     v0, T, a, b, delta, s0 = idm
     veh_len, b_safe, b_safe_ego = road[0], road[1], road[2]
     a_c_new, d_new, safe = target_lane_terms(x, v, xl, vl, xf, vf, veh_len, b_safe, b_safe_ego,
-                                             v0, T, a, b, delta, s0, w[W_LAMBDA_P] != 0.0)
+                                             v0, v0_f, T, a, b, delta, s0,
+                                             w[W_LAMBDA_P] != 0.0)
     if not safe:
         return -math.inf, False, REASON_SPEED
     ls, term_m, term_d = neo_terms(x, v, lane, target, routed, w, bc, road, idm)

@@ -11,11 +11,12 @@ INSERT_SPEED_STEP = 0.5
 
 
 @njit(cache=True)
-def insert_speed(gap, v_lead, p):
-    """Largest speed of the grid v0, v0 - 0.5, ..., 0 [m/s] at which a vehicle entering
-    ``gap`` [m] behind a leader at ``v_lead`` [m/s] brakes no harder than idm.insert_decel
-    (none, encoded +inf: b); -1 when none (wait). p: the run record (controller.record)."""
-    v0, b, s0 = p.idm_v0, p.idm_b, p.idm_s0
+def insert_speed(gap, v_lead, p, v0):
+    """Largest speed of the grid v0, v0 - 0.5, ..., 0 [m/s] at which a vehicle of desired
+    speed v0 [m/s] entering ``gap`` [m] behind a leader at ``v_lead`` [m/s] brakes no
+    harder than idm.insert_decel (none, encoded +inf: b); -1 when none (wait). p: the run
+    record (controller.record)."""
+    b, s0 = p.idm_b, p.idm_s0
     limit = b if math.isinf(p.idm_insert_decel) else p.idm_insert_decel
     if gap < s0:
         return -1.0

@@ -41,10 +41,11 @@ def urgent_road(road, x, fail_pos, merge_distance, b_safe_urgent):
 
 
 @njit(cache=True, inline="always")
-def merge_advice(x, v, xl, vl, xf, vf, length, b_safe, idm, merge_decel, cooperative):
+def merge_advice(x, v, xl, vl, xf, vf, v0_f, length, b_safe, idm, merge_decel, cooperative):
     """Acceleration cap [m/s2] of a routed ego at x [m], v [m/s] whose change towards the
     ramp is blocked, with (xl, vl), (xf, vf) the leader and follower of the lane towards
-    the ramp (+inf / -inf when missing): brake at merge_decel to let a blocking follower
+    the ramp (+inf / -inf when missing), v0_f [m/s] that follower's desired speed (idm:
+    the IDM table with the ego's): brake at merge_decel to let a blocking follower
     that drives alongside (its front less than one vehicle length behind the ego's rear)
     and is not slower pass, unless followers are ``cooperative`` (they yield instead:
     :func:`yield_advice`); otherwise fall in behind the target-lane leader (IDM behind it,
@@ -53,15 +54,15 @@ def merge_advice(x, v, xl, vl, xf, vf, length, b_safe, idm, merge_decel, coopera
     gap_back = x - length - xf
     alongside = gap_back < length
     if not cooperative and alongside and vf >= v - LET_PASS_MARGIN and (
-            gap_back <= 0.0 or idm_accel(gap_back, vf, v, v0, T, a, b, delta, s0) < -b_safe):
+            gap_back <= 0.0 or idm_accel(gap_back, vf, v, v0_f, T, a, b, delta, s0) < -b_safe):
         return -merge_decel
     return max(-merge_decel, idm_accel(xl - length - x, v, vl, v0, T, a, b, delta, s0))
 
 
 @njit(cache=True, inline="always")
-def yield_advice(xf, vf, x, v, length, idm, yield_decel):
-    """Acceleration cap [m/s2] of the target-lane follower at xf [m], vf [m/s] of a blocked
-    merger at x, v: it follows the merger as if it were already its leader, braking at
-    most yield_decel."""
-    v0, T, a, b, delta, s0 = idm
-    return max(-yield_decel, idm_accel(x - length - xf, vf, v, v0, T, a, b, delta, s0))
+def yield_advice(xf, vf, v0_f, x, v, length, idm, yield_decel):
+    """Acceleration cap [m/s2] of the target-lane follower at xf [m], vf [m/s] (desired
+    speed v0_f [m/s]) of a blocked merger at x, v: it follows the merger as if it were
+    already its leader, braking at most yield_decel."""
+    _, T, a, b, delta, s0 = idm
+    return max(-yield_decel, idm_accel(x - length - xf, vf, v, v0_f, T, a, b, delta, s0))

@@ -20,7 +20,6 @@ from neolane.controller.incentive import W_LAMBDA_P, incentive
 from neolane.controller import mobil, models
 from neolane.controller.merging import merge_advice, merging_road, yield_advice
 from neolane.controller.mobil import current_lane_terms
-from neolane.controller.keep_right import W_KEEP_RIGHT_TIME
 from neolane.controller.record import N_WEIGHTS
 from neolane.controller.registry import MOBIL
 
@@ -74,13 +73,14 @@ def front_to_back(ids, n, lane, x, scratch):
 
 
 @njit(cache=True)
-def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
-                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override):
+def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled,
+                      t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
+                      override):
     """Decide and apply this step's lane changes; returns how many were applied.
 
     p: the run record (controller.record); weights: the per-class matrix (WEIGHT_COLUMNS);
-    x [m], v [m/s], lane, cls, route, next_lc [s] (earliest next change),
-    controlled (0: never decided here) indexed by vehicle id; t [s]; bc: the broadcast.
+    x [m], v [m/s], v0 [m/s] (desired speed; the sentinels' too), lane, cls, route, next_lc
+    [s] (earliest next change), controlled (0: never decided here) indexed by vehicle id; t [s]; bc: the broadcast.
     order, cnt and lane are updated in place. The applied changes, in application order,
     are written to out_id, out_from (the lane left) and out_reason (the dominant term of
     the incentive, on the lanes as they were when the change was applied); want and cands
@@ -94,19 +94,53 @@ def lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc, c
     (neolane.gym).
     """
     if override.shape[0] > 0:  # a policy's requests: their own compilation (no cost without)
-        return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
+        return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, models.local_incentive, models.dwell,
+                                advice, wish, override, models.local_incentive, wish_hold,
                                 requested)
-    if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
-        # the paper's model: compiled with no dispatch (controller.models)
-        return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
+    if paper_model(p, weights):
+        # the paper's model: compiled with no model dispatch and no hold
+        return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, mobil.local_incentive, mobil.dwell,
+                                advice, wish, override, mobil.local_incentive, no_hold,
                                 no_request)
-    return decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled,
-                            t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                            override, models.local_incentive, models.dwell, no_request)
+    return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                            controlled, t, bc, want, cands, out_id, out_from, out_reason,
+                            advice, wish, override, models.local_incentive, wish_hold,
+                            no_request)
+
+
+@njit(cache=True, inline="always")
+def paper_model(p, weights):
+    """Both classes drive the paper's symmetric MOBIL and no change waits (lc.persistence
+    = 0; mobil has no keep-right dwell): the decisions compile with mobil.local_incentive
+    and no_hold, no dispatch in the inner loop (a branch there costs about 10% of the
+    engine's throughput, controller.models)."""
+    return (weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL
+            and p.lc_persistence == 0.0)
+
+
+@njit(cache=True, inline="always")
+def no_hold(wish, i, best_dir, best, threshold, w, t, persistence):
+    """No change waits: the wanted direction is decided at once (the paper's model)."""
+    return best_dir
+
+
+@njit(cache=True, inline="always")
+def wish_hold(wish, i, best_dir, best, threshold, w, t, persistence):
+    """The direction vehicle i may change to now: best_dir (incentive ``best`` [m/s2]) once
+    it has been wanted at every decision for lc.persistence [s], and for a keep-right
+    change for its model's dwell (models.dwell), else 0; wish[i] = (direction, since when
+    [s]) is updated in place (it restarts whenever the wanted direction changes)."""
+    if best_dir == 0 or wish[i, 0] != best_dir:
+        wish[i, 0] = best_dir
+        wish[i, 1] = t
+    need = persistence
+    if best_dir != 0:
+        need = max(need, models.dwell(best_dir, best, threshold, w))
+    if t - wish[i, 1] < need - 1e-9:
+        return 0
+    return best_dir
 
 
 @njit(cache=True, inline="always")
@@ -122,32 +156,32 @@ def requested(override, i):
 
 
 @njit(cache=True)
-def decisions(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want,
+def decisions(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc, want,
               cands, advice, wish):
     """The decisions alone (decide: want, cands; returns their number), with the model
     dispatch of lane_change_phase; what a scripted policy asks of a model (neolane.gym)."""
     none = np.zeros(0, np.int64)
-    if weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL:
-        return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
-                      want, cands, advice, wish, none, mobil.local_incentive, mobil.dwell,
+    if paper_model(p, weights):
+        return decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
+                      want, cands, advice, wish, none, mobil.local_incentive, no_hold,
                       no_request)
-    return decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want,
-                  cands, advice, wish, none, models.local_incentive, models.dwell,
+    return decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
+                  want, cands, advice, wish, none, models.local_incentive, wish_hold,
                   no_request)
 
 
 @njit(cache=True, inline="always")
-def decide_and_apply(p, weights, order, cnt, x, v, lane, cls, route, next_lc, controlled, t,
+def decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override,
-                     local_incentive, dwell, request):
+                     local_incentive, hold, request):
     """The phase with given model and request functions (compiled for each pair it is
     called with)."""
-    n_cand = decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
-                    want, cands, advice, wish, override, local_incentive, dwell, request)
+    n_cand = decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
+                    want, cands, advice, wish, override, local_incentive, hold, request)
     if n_cand == 0:
         return 0
     front_to_back(cands, n_cand, lane, x, out_id)
-    return apply(p, weights, order, cnt, x, v, lane, cls, route, bc, want, cands, n_cand,
+    return apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand,
                  out_id, out_from, out_reason, local_incentive)
 
 
@@ -176,29 +210,26 @@ def _context(p, bc):
 
 
 @njit(cache=True, inline="always")
-def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc, want, cands,
-           advice, wish, override, local_incentive, dwell, request):
+def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc, want, cands,
+           advice, wish, override, local_incentive, hold, request):
     """Every eligible vehicle's decision on the state at t: want[i] = -1 / +1 for the
     better direction whose safe incentive exceeds the threshold; the deciding ids go to
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
     zone that does not move towards the ramp gets its merging advice, and the target-lane
-    follower its yielding advice (controller.merging). With lc.persistence > 0 a vehicle
-    changes only once the same direction has qualified at every decision for that long;
-    a keep-right change also waits for the dwell its model asks (dwell: models.dwell, or
-    mobil.dwell, no wait, which the paper's model compiles with).
+    follower its yielding advice (controller.merging). hold: whether the wanted direction
+    may be taken now (wish_hold: lc.persistence and the keep-right dwell; no_hold, which
+    the paper's model compiles with).
     request(override, i): a policy's requested direction for vehicle i, replacing the
     decision, persistence and dwell aside (lane_change_phase), or OVERRIDE_FREE."""
     nl = p.road_n_lanes
     L = p.idm_length
     idm, road, head, threshold, fail_pos = _context(p, bc)
-    v0, T, a, b, delta, s0 = idm
+    _, T, a, b, delta, s0 = idm
     valid, x_head, x_tail, v_inc, v_adj = head
     # the options' parameters as locals, read once (see _context)
     merge_distance, merge_decel = p.lc_merge_distance, p.lc_merge_decel
     b_safe_urgent, yield_decel = p.lc_b_safe_urgent, p.lc_yield_decel
     persistence = p.lc_persistence
-    track_wish = (persistence > 0.0 or weights[HUMAN, W_KEEP_RIGHT_TIME] > 0.0
-                  or weights[CAV, W_KEEP_RIGHT_TIME] > 0.0)
     n_cand = 0
     for ln in range(nl):
         pr = 1
@@ -219,11 +250,13 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
             if routed and xi >= fail_pos:
                 continue
             vi = v[i]
+            idm_i = (v0[i], T, a, b, delta, s0)  # with the ego's desired speed
             w = to_fixed_tuple(weights[cls[i]], N_WEIGHTS)
             lead = order[ln, k - 1]
             fol = order[ln, k + 1]
             a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
-                                            v0, T, a, b, delta, s0, w[W_LAMBDA_P] != 0.0)
+                                            v0[i], v0[fol], T, a, b, delta, s0,
+                                            w[W_LAMBDA_P] != 0.0)
             in_zone, road_i = merging_road(road, routed, ln, xi, fail_pos, merge_distance,
                                            b_safe_urgent)
             best = threshold
@@ -240,33 +273,25 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
                 bcs = (valid, x_head, x_tail, bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl], v_inc,
                        v_adj)
                 g, safe, _ = incentive(xi, vi, ln, tl, a_c, d_old, v[lead], x[lead2],
-                                       v[lead2], x[fol2], v[fol2], routed, w, bcs, road_i,
-                                       idm, local_incentive)
+                                       v[lead2], x[fol2], v[fol2], v0[fol2], routed, w, bcs,
+                                       road_i, idm_i, local_incentive)
                 if safe and g > best:
                     best = g
                     best_dir = d
                 if d == req:
                     req_safe = safe
-            if track_wish:
-                if best_dir == 0 or wish[i, 0] != best_dir:
-                    wish[i, 0] = best_dir
-                    wish[i, 1] = t
-                need = persistence
-                if best_dir != 0:
-                    need = max(need, dwell(best_dir, best, threshold, w))
-                if t - wish[i, 1] < need - 1e-9:
-                    best_dir = 0
+            best_dir = hold(wish, i, best_dir, best, threshold, w, t, persistence)
             if req != OVERRIDE_FREE:
                 best_dir = req if req_safe else 0
             if in_zone and best_dir != -1 and xi >= fail_pos - merge_distance:
                 lead2 = order[ln - 1, pr - 1]  # towards the ramp (TARGET_LANE = 0)
                 fol2 = order[ln - 1, pr]
                 advice[i] = min(advice[i], merge_advice(
-                    xi, vi, x[lead2], v[lead2], x[fol2], v[fol2], L, road_i[1], idm,
-                    merge_decel, yield_decel > 0.0))
+                    xi, vi, x[lead2], v[lead2], x[fol2], v[fol2], v0[fol2], L, road_i[1],
+                    idm_i, merge_decel, yield_decel > 0.0))
                 if yield_decel > 0.0 and x[fol2] > -math.inf and cls[fol2] != INCIDENT:
                     advice[fol2] = min(advice[fol2], yield_advice(
-                        x[fol2], v[fol2], xi, vi, L, idm, yield_decel))
+                        x[fol2], v[fol2], v0[fol2], xi, vi, L, idm, yield_decel))
             if best_dir != 0:
                 want[i] = best_dir
                 cands[n_cand] = i
@@ -275,14 +300,14 @@ def decide(p, weights, order, cnt, x, v, cls, route, next_lc, controlled, t, bc,
 
 
 @njit(cache=True, inline="always")
-def apply(p, weights, order, cnt, x, v, lane, cls, route, bc, want, cands, n_cand, out_id,
+def apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand, out_id,
           out_from, out_reason, local_incentive):
     """Apply the decisions cands[:n_cand] (sorted front to back) one by one, each
     re-checked for safety against the lanes as already changed; returns how many were
     applied (written to out_id, out_from, out_reason)."""
     L = p.idm_length
     idm, road, head, _, fail_pos = _context(p, bc)
-    v0, T, a, b, delta, s0 = idm
+    _, T, a, b, delta, s0 = idm
     valid, x_head, x_tail, v_inc, v_adj = head
     n_out = 0
     for c in range(n_cand):
@@ -300,16 +325,16 @@ def apply(p, weights, order, cnt, x, v, lane, cls, route, bc, want, cands, n_can
         w = to_fixed_tuple(weights[cls[i]], N_WEIGHTS)
         lead = order[ln, k - 1]
         fol = order[ln, k + 1]
-        a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol], v[fol], L, v0, T,
-                                        a, b, delta, s0, w[W_LAMBDA_P] != 0.0)
+        a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol], v[fol], L, v0[i],
+                                        v0[fol], T, a, b, delta, s0, w[W_LAMBDA_P] != 0.0)
         bcs = (valid, x_head, x_tail, bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl], v_inc, v_adj)
         routed = route[i] == RAMP
         _, road_i = merging_road(road, routed, ln, xi, fail_pos, p.lc_merge_distance,
                                  p.lc_b_safe_urgent)
         # the safety re-check, and the reason on the lanes as they are now
         _, safe, reason = incentive(xi, v[i], ln, tl, a_c, d_old, v[lead], x[lead2], v[lead2],
-                                    x[fol2], v[fol2], routed, w, bcs, road_i, idm,
-                                    local_incentive)
+                                    x[fol2], v[fol2], v0[fol2], routed, w, bcs, road_i,
+                                    (v0[i], T, a, b, delta, s0), local_incentive)
         if not safe:
             continue
         for j in range(k, cnt[ln] + 1):  # remove (the back sentinel moves up)

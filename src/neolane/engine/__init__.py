@@ -55,11 +55,12 @@ def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
     arr_lane = np.zeros((n, width), np.int64)
     arr_cls = np.zeros((n, width), np.int64)
     arr_route = np.zeros((n, width), np.int64)
+    arr_v0 = np.ones((n, width))
     n_arr = np.zeros(n, np.int64)
     for r, a in enumerate(arrivals):
         k = len(a)
-        arr_t[r, :k], arr_lane[r, :k], arr_cls[r, :k], arr_route[r, :k] = (
-            a.times, a.lanes, a.classes, a.routes)
+        arr_t[r, :k], arr_lane[r, :k], arr_cls[r, :k], arr_route[r, :k], arr_v0[r, :k] = (
+            a.times, a.lanes, a.classes, a.routes, a.desired_speeds)
         n_arr[r] = k
     rp = np.zeros(n, RUN_DTYPE)
     cp = np.zeros((n, N_CLASSES, len(WEIGHT_COLUMNS)))
@@ -67,7 +68,7 @@ def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
         rp[r] = pack_run(s)
         cp[r] = pack_weights(s)
     out = np.zeros((n, N_METRICS))
-    run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr,
+    run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, arr_v0, n_arr,
               np.asarray(seeds, np.int64), out)
     return out
 
@@ -131,7 +132,7 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
     out = np.zeros(N_METRICS)
     det_x, det = detector_arrays(spec, detectors)
     simulate_run(pack_run(spec)[()], pack_weights(spec), arr.times, arr.lanes, arr.classes,
-                 arr.routes, np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n,
+                 arr.routes, arr.desired_speeds, np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n,
                  det_x, detectors.interval if detectors else 1.0, det)
     fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
     lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))

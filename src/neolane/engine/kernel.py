@@ -65,13 +65,14 @@ INCIDENT_STOPPED = INCIDENT_KINDS.index("stopped")
 
 
 State = namedtuple("State", (
-    "x", "v", "acc", "lane", "cls", "route", "next_lc", "last_from", "last_lc", "advice",
+    "x", "v", "v0", "acc", "lane", "cls", "route", "next_lc", "last_from", "last_lc", "advice",
     "wish", "want", "order", "cnt", "queue", "q_head", "q_tail", "cands", "controlled",
     "lc_id", "lc_from", "lc_reason", "bc", "noise_key", "at_end", "t_in", "trip_tt",
     "trip_cls", "det_next", "det_watch", "ctr", "clock"))
 """The state of one run between steps (arrays only, so a batch stacks them): vehicles by
 id (cap = arrivals + 1 ids, then the front and back sentinels), the lanes' order lists,
-the insertion queues, the broadcast, scratch arrays of the lane-change phase, the
+the desired speeds v0 [m/s] (the arrivals'; the incident vehicle and the sentinels
+idm.v0), the insertion queues, the broadcast, scratch arrays of the lane-change phase, the
 accumulators at the end (a drain's snapshot), the insertion times and completed trips,
 each vehicle's next detector (det_next, an index in det_x) and the front position [m]
 from which it needs the detectors (det_watch: its next detector, -inf while its body
@@ -89,7 +90,7 @@ def batch_of(template, n: int) -> State:
 @njit(cache=True)
 def state_at(b, r):
     """The State of run r of a batch made by batch_of (views, every field)."""
-    return State(b.x[r], b.v[r], b.acc[r], b.lane[r], b.cls[r], b.route[r], b.next_lc[r],
+    return State(b.x[r], b.v[r], b.v0[r], b.acc[r], b.lane[r], b.cls[r], b.route[r], b.next_lc[r],
                  b.last_from[r], b.last_lc[r], b.advice[r], b.wish[r], b.want[r], b.order[r],
                  b.cnt[r], b.queue[r], b.q_head[r], b.q_tail[r], b.cands[r], b.controlled[r],
                  b.lc_id[r], b.lc_from[r], b.lc_reason[r], b.bc[r], b.noise_key[r],
@@ -98,13 +99,13 @@ def state_at(b, r):
 
 
 @njit(cache=True)
-def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec_every, rec,
-                 rec_n, lcl, lcl_n, det_x, det_interval, det):
+def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, arr_v0, seed, out, rec_every,
+                 rec, rec_n, lcl, lcl_n, det_x, det_interval, det):
     """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
 
     p: the run record (controller.record); weights: the per-class matrix
     (controller.record.WEIGHT_COLUMNS); arr_*: the arrival schedule (time [s], lane, class,
-    route) sorted by time; seed: the noise seed. rec_every > 0 records the FCD rows
+    route, desired speed [m/s]) sorted by time; seed: the noise seed. rec_every > 0 records the FCD rows
     (layout.FCD_COLUMNS) every rec_every steps into rec[rec_n[0]:] and the lane-change log
     (layout.LC_COLUMNS) into lcl[lcl_n[0]:]. With a drain (p.drain_steps > 0) the run goes
     on after its end until no routed vehicle is left; the accumulators are those at the
@@ -112,7 +113,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
 
     Trips (TRIPS, TT_SUM, DELAY_SUM, TT_P50, TT_P90) are those completed by the end: travel
     time = exit step's end - insertion step's end [s], delay = travel time - free-flow time
-    (road length / v0 at the road end, ramp_pos / v0 at the off-ramp). Virtual loop
+    (road length / v0 at the road end, ramp_pos / v0 at the off-ramp; v0 the vehicle's own). Virtual loop
     detectors at det_x (sorted positions [m] followed by +inf; every lane) accumulate into
     det[k, d, lane, :] (layout.DET_*) each vehicle (the incident vehicle included) whose
     front bumper passes det_x[d] (x < det_x[d] <= x') in a step before the end, k the
@@ -128,7 +129,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
     +inf, a missing follower at -inf, the encoding the MOBIL terms expect.
     """
     s = new_state(p, arr_t.shape[0] + 1, out.shape[0])
-    init_state(p, arr_cls, arr_route, seed, det_x, s)
+    init_state(p, arr_cls, arr_route, arr_v0, seed, det_x, s)
     run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n,
               det_x, det_interval, det, s, p.n_steps + p.drain_steps + 1, np.zeros(0, np.int64))
     finish_run(p, s, out)
@@ -138,7 +139,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, seed, out, rec
 def new_state(p, cap, n_metrics):
     """An uninitialised State for up to cap - 1 arrivals (init_state fills it)."""
     nl = p.road_n_lanes
-    return State(np.empty(cap + 2), np.empty(cap + 2), np.empty(cap),
+    return State(np.empty(cap + 2), np.empty(cap + 2), np.empty(cap + 2), np.empty(cap),
                  np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
                  np.empty(cap), np.empty(cap, np.int64), np.empty(cap), np.empty(cap),
                  np.empty((cap, 2)), np.empty(cap, np.int64), np.empty((nl, cap + 2), np.int64),
@@ -151,16 +152,17 @@ def new_state(p, cap, n_metrics):
 
 
 @njit(cache=True)
-def init_state(p, arr_cls, arr_route, seed, det_x, s):
+def init_state(p, arr_cls, arr_route, arr_v0, seed, det_x, s):
     """Reset the State s to t = 0 before the first insertion (step -1): empty lanes but
-    the incident vehicle (id 0), arrivals i with class arr_cls[i] and route arr_route[i]
-    as ids i + 1, the per-vehicle noise streams of ``seed``, the detectors det_x
+    the incident vehicle (id 0), arrivals i with class arr_cls[i], route arr_route[i] and
+    desired speed arr_v0[i] [m/s] as ids i + 1, the per-vehicle noise streams of ``seed``, the detectors det_x
     (simulate_run) ahead of every vehicle."""
     cap = s.x.shape[0] - 2
     front = cap
     back = cap + 1
     s.x[:] = 0.0
     s.v[:] = 0.0
+    s.v0[:] = p.idm_v0
     s.x[front] = INF
     s.x[back] = -INF
     s.acc[:] = 0.0
@@ -191,6 +193,7 @@ def init_state(p, arr_cls, arr_route, seed, det_x, s):
     for i in range(arr_cls.shape[0]):
         s.cls[i + 1] = arr_cls[i]
         s.route[i + 1] = arr_route[i]
+        s.v0[i + 1] = arr_v0[i]
     if p.incident_kind != INCIDENT_NONE:
         s.cls[0] = INCIDENT
         s.lane[0] = p.incident_lane
@@ -217,7 +220,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     phase's per-vehicle override (controller.phase; length 0: none)."""
     if s.ctr[CTR_DONE] != 0:
         return True
-    x, v, acc, lane, cls, route = s.x, s.v, s.acc, s.lane, s.cls, s.route
+    x, v, v0s, acc, lane, cls, route = s.x, s.v, s.v0, s.acc, s.lane, s.cls, s.route
     next_lc, last_from, last_lc, advice, wish, want = (s.next_lc, s.last_from, s.last_lc,
                                                        s.advice, s.wish, s.want)
     order, cnt, queue, q_head, q_tail, cands = s.order, s.cnt, s.queue, s.q_head, s.q_tail, s.cands
@@ -232,7 +235,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     L = p.idm_length
     dt = p.sim_dt
     # parameters read in the step loop, as loop-invariant locals (lanechange.py)
-    v0, T, a, b, delta, s0 = p.idm_v0, p.idm_T, p.idm_a, p.idm_b, p.idm_delta, p.idm_s0
+    T, a, b, delta, s0 = p.idm_T, p.idm_a, p.idm_b, p.idm_delta, p.idm_s0
     stopped_incident = p.incident_kind == INCIDENT_STOPPED
     v0_incident = p.incident_speed
     road_end = p.road_length
@@ -240,8 +243,6 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     fail_pos = p.road_ramp_pos - p.road_fail_offset
     # the noise is sqrt(dt) * sigma * N(0, 1), or sigma * N(0, 1) (idm.noise_scaling)
     noise_scale = (math.sqrt(dt) if p.idm_noise_scaling == 0 else 1.0) * p.idm_accel_noise
-    free_end = p.road_length / v0  # free-flow travel times [s]
-    free_ramp = p.road_ramp_pos / v0
     merging = p.lc_merge_distance > 0.0  # only then is any advice given
     released = ctr[CTR_RELEASED]
     n_trips = ctr[CTR_N_TRIPS]
@@ -261,8 +262,8 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
             if p.use_bc:
                 update_broadcast(p, order, cnt, x, v, step, seed, bc)
             # decide, apply; then the applied changes' cooldowns, counts and log rows
-            n_lc = lane_change_phase(p, weights, order, cnt, x, v, lane, cls, route, next_lc,
-                                     controlled, t, bc, want, cands, lc_id, lc_from,
+            n_lc = lane_change_phase(p, weights, order, cnt, x, v, v0s, lane, cls, route,
+                                     next_lc, controlled, t, bc, want, cands, lc_id, lc_from,
                                      lc_reason, advice, wish, override)
             for c in range(n_lc):
                 i = lc_id[c]
@@ -303,7 +304,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                         xn = xi
                         vn = 0.0
                     else:
-                        v0i = v0_incident if cls[i] == INCIDENT else v0
+                        v0i = v0_incident if cls[i] == INCIDENT else v0s[i]
                         ai = idm_accel(x_lead_old - L - xi, vi, v_lead_old, v0i, T, a, b, delta,
                                        s0)
                         if cls[i] != INCIDENT:
@@ -363,16 +364,18 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                             out[cls[i] * N_PER_CLASS + EXITED_END] += 1.0
                             out[cls[i] * N_PER_CLASS + DISTANCE] += xn
                             if not draining:
-                                n_trips = add_trip(out, cls[i], t_new - t_in[i], free_end,
-                                                   trip_tt, trip_cls, n_trips)
+                                n_trips = add_trip(out, cls[i], t_new - t_in[i],
+                                                   road_end / v0s[i], trip_tt, trip_cls,
+                                                   n_trips)
                         continue
                     if route[i] == RAMP:
                         if ln == TARGET_LANE and xn >= ramp_pos:
                             out[cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
                             out[cls[i] * N_PER_CLASS + DISTANCE] += xn
                             if not draining:
-                                n_trips = add_trip(out, cls[i], t_new - t_in[i], free_ramp,
-                                                   trip_tt, trip_cls, n_trips)
+                                n_trips = add_trip(out, cls[i], t_new - t_in[i],
+                                                   ramp_pos / v0s[i], trip_tt, trip_cls,
+                                                   n_trips)
                             continue
                         if ln != TARGET_LANE and xn >= fail_pos:
                             route[i] = FAILED
@@ -392,7 +395,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                 continue
             i = queue[ln, q_head[ln]]
             j = order[ln, cnt[ln]]  # the last vehicle, or the front sentinel (free road: v0)
-            vins = insert_speed(x[j] - L, v[j], p)
+            vins = insert_speed(x[j] - L, v[j], p, v0s[i])
             if vins < 0.0:
                 continue
             q_head[ln] += 1
@@ -408,7 +411,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
             out[cls[i] * N_PER_CLASS + ENTERED] += 1.0
             if route[i] == RAMP:
                 out[cls[i] * N_PER_CLASS + ROUTED] += 1.0
-            if vins < p.idm_v0:
+            if vins < v0s[i]:
                 out[REDUCED_INSERT] += 1.0
         # record
         if rec_every > 0 and (step + 1) % rec_every == 0:
@@ -529,10 +532,11 @@ def routed_on_road(out):
 
 
 @njit(cache=True, parallel=True)
-def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr, seeds, out):
+def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, arr_v0, n_arr, seeds, out):
     """Simulate runs r = 0..len(seeds)-1 in parallel; metrics into out[r, :].
 
-    rp: run records [R]; cp: per-class matrices [R, classes, columns]; arr_*: arrival schedules [R, A] padded,
+    rp: run records [R]; cp: per-class matrices [R, classes, columns]; arr_*: arrival
+    schedules [R, A] padded (simulate_run),
     n_arr [R] their lengths; seeds: int64 [R]; out: float64 [R, N_METRICS], zeroed.
     """
     for r in prange(seeds.shape[0]):
@@ -541,5 +545,5 @@ def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, n_arr, seeds, out):
         counter = np.zeros(1, np.int64)
         n = n_arr[r]
         simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
-                     arr_route[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter,
+                     arr_route[r, :n], arr_v0[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter,
                      None, 1.0, None)

@@ -38,8 +38,17 @@ def run_key(spec: RunSpec, seed: int) -> str:
     return _key(_spec_text(spec), seed)
 
 
+UNKEYED_AT_DEFAULT = (("idm", "v0_spread", 0.0),)
+"""Settings added after stores were first written: left out of the run key while at their
+default (the behaviour of the runs before them), so those stores stay valid."""
+
+
 def _spec_text(spec: RunSpec) -> str:
-    return json.dumps(spec.to_dict(), sort_keys=True)
+    d = spec.to_dict()
+    for section, name, default in UNKEYED_AT_DEFAULT:
+        if d[section][name] == default:
+            del d[section][name]
+    return json.dumps(d, sort_keys=True)
 
 
 def _key(spec_text: str, seed: int) -> str:

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from neolane.errors import OutputError, StoreError, one_line
+from neolane.experiments.grid import UNKEYED_AT_DEFAULT
 from neolane.metrics import metric_names
 from neolane.settings import SPEC_SETTINGS, ParamError
 
@@ -67,6 +68,10 @@ def _columns() -> list[tuple[str, str]]:
 
 COLUMNS = _columns()
 COLUMN_NAMES = [c for c, _ in COLUMNS]
+ADDED_SETTINGS = {s.column: s.default for s in SPEC_SETTINGS
+                  if (s.section, s.name, s.default) in UNKEYED_AT_DEFAULT}
+"""Columns of settings added after stores were first written -> the default the runs of
+an older store ran with: such a store gets them (Store._add_columns)."""
 EXPORT_SUFFIXES = (".csv", ".parquet")
 
 
@@ -110,7 +115,10 @@ class Store:
             raise NotAStore(f"store: {self.path} is {kind}, not a neolane store "
                             "(left unchanged)")
         with self._connect(read_only=True) as con:
-            self._check_table(con)
+            missing = self._check_table(con)
+        if missing:
+            self._add_columns(missing)
+        with self._connect(read_only=True) as con:
             if verify:
                 self._run(con, "SELECT count(*), bit_xor(hash(COLUMNS(*))) FROM runs")
 
@@ -196,19 +204,40 @@ class Store:
             raise StoreError(f"store: cannot read {self.path} (damaged?): {one_line(e)}"
                              ) from None
 
-    def _check_table(self, con) -> None:
+    def _check_table(self, con) -> list[str]:
+        """The columns of settings added since the store was written (ADDED_SETTINGS),
+        which :meth:`_add_columns` adds; NotAStore for any other difference."""
         tables = {t for (t,) in self._run(
             con, "SELECT table_name FROM information_schema.tables").fetchall()}
         if "runs" not in tables:
             raise NotAStore(f"store: {self.path} is a DuckDB database without a neolane "
                             "runs table, not a neolane store (left unchanged)")
         found = [d[0] for d in self._run(con, "SELECT * FROM runs LIMIT 0").description]
+        missing = [c for c in ADDED_SETTINGS if c not in found]
+        if found == [c for c in COLUMN_NAMES if c not in missing]:
+            return missing
         if found != COLUMN_NAMES:
             if found[:2] == ["key", "seed"]:
                 raise NotAStore(f"store: {self.path} was written with other columns (another "
                                 "neolane version); use a new --out folder")
             raise NotAStore(f"store: {self.path} has a runs table that is not a neolane "
                             "store's (left unchanged)")
+
+    def _add_columns(self, missing: list[str]) -> None:
+        """Rebuild the runs table with the columns of COLUMNS in order, the ``missing``
+        ones filled with their settings' defaults (the values the stored runs ran with),
+        in one transaction: an interruption leaves the store as it was."""
+        cols = ", ".join(f'"{c}" {t}' for c, t in COLUMNS)
+        select = ", ".join(f"{ADDED_SETTINGS[c]!r} AS \"{c}\"" if c in missing else f'"{c}"'
+                           for c in COLUMN_NAMES)
+        with self._connect(read_only=False) as con:
+            self._run(con, "BEGIN TRANSACTION")
+            self._run(con, f"CREATE TABLE runs_new ({cols})")
+            self._run(con, f"INSERT INTO runs_new SELECT {select} FROM runs")
+            self._run(con, "DROP TABLE runs")
+            self._run(con, "ALTER TABLE runs_new RENAME TO runs")
+            self._run(con, "COMMIT")
+            self._run(con, "CHECKPOINT")
 
     def __enter__(self) -> "Store":
         return self

@@ -56,6 +56,7 @@ class RunBatch:
         self.arr_lane = np.zeros((n, n_arr), np.int64)
         self.arr_cls = np.zeros((n, n_arr), np.int64)
         self.arr_route = np.zeros((n, n_arr), np.int64)
+        self.arr_v0 = np.zeros((n, n_arr))
         self.seeds = np.zeros(n, np.int64)
         self.state = batch_of(new_state(run[()], n_arr + 1, N_METRICS), n)
         self.override = np.full((n, n_arr + 1), OVERRIDE_FREE, np.int64)
@@ -81,8 +82,10 @@ class RunBatch:
             a = schedule(self.spec, int(seeds[r]))
             self.arr_t[r], self.arr_lane[r] = a.times, a.lanes
             self.arr_cls[r], self.arr_route[r] = a.classes, a.routes
+            self.arr_v0[r] = a.desired_speeds
             self.seeds[r] = int(seeds[r])
-        self._call(stepping.reset_runs, self.rp, self.arr_cls, self.arr_route, self.seeds,
+        self._call(stepping.reset_runs, self.rp, self.arr_cls, self.arr_route, self.arr_v0,
+                   self.seeds,
                    self.raw, self.state, which, self.n_slots)
         self.final[which] = np.nan
         self.done[which] = False

@@ -108,14 +108,14 @@ def observe(p, s, seed, view, obs, slots):
 
 
 @njit(cache=True, parallel=True)
-def reset_runs(rp, arr_cls, arr_route, seeds, out, b, which, n_slots):
+def reset_runs(rp, arr_cls, arr_route, arr_v0, seeds, out, b, which, n_slots):
     """Runs r with which[r]: back to t = 0 before the insertion at t = 0 (init_state:
     step -1 comes next), accumulators zeroed, no agent."""
     for r in prange(seeds.shape[0]):
         if not which[r]:
             continue
         s = state_at(b, r)
-        init_state(rp[r], arr_cls[r], arr_route[r], seeds[r], None, s)
+        init_state(rp[r], arr_cls[r], arr_route[r], arr_v0[r], seeds[r], None, s)
         out[r, :] = 0.0
         n_slots[r] = 0
 
@@ -187,7 +187,7 @@ def model_actions(rp, cw, seeds, b, slots, n_slots, actions):
             update_broadcast(p, s.order, s.cnt, s.x, s.v, step, seeds[r], s.bc)
         advice = np.full(s.advice.shape[0], math.inf)
         cands = np.empty(s.cands.shape[0], np.int64)
-        n = decisions(p, cw[r], s.order, s.cnt, s.x, s.v, s.cls, s.route, s.next_lc,
+        n = decisions(p, cw[r], s.order, s.cnt, s.x, s.v, s.v0, s.cls, s.route, s.next_lc,
                       s.controlled, t, s.bc, s.want, cands, advice, s.wish)
         for k in range(n_slots[r]):
             d = s.want[slots[r, k]]

@@ -60,6 +60,10 @@ class IDMParams(Section):
 
     LABEL = "idm"
     v0: float = setting(20.0, "m/s", "desired speed", range="(0, 100]", compiled=True)
+    v0_spread: float = setting(
+        0.0, "", "relative spread of the drivers' desired speeds: each entering vehicle "
+        "drives with v0 * f, f ~ N(1, v0_spread) redrawn outside [1 - 2 v0_spread, "
+        "1 + 2 v0_spread] (SUMO's speedFactor; 0: every vehicle v0)", range="[0, 0.3]")
     T: float = setting(1.2, "s", "desired time headway", range="(0, 10]", compiled=True)
     a: float = setting(1.5, "m/s2", "maximum acceleration", range="(0, 10]", compiled=True)
     b: float = setting(2.0, "m/s2", "comfortable deceleration", range="(0, 20]",
