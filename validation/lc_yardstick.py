@@ -20,9 +20,9 @@ the latest last recorded state of the engine runs (later than ``T_END`` when a p
 drains its routed vehicles after the end, as ``realistic`` does); a vehicle SUMO inserts
 after ``T_END`` (a late insertion from its own queue) is not counted. The command line's
 ``--depart-speed`` defaults to ``desired``: "max" leaves part of the demand waiting at 1200
-and 1400 veh/h/lane (docs/lane_changes.md), so only ``desired`` compares the same demand. ``--fcd-output`` (every step) and
-``--lanechange-output`` are written to a
-temporary directory and parsed with ``xml.etree.ElementTree.iterparse``; positions along
+and 1400 veh/h/lane (docs/lane_changes.md), so only ``desired`` compares the same demand.
+``--fcd-output`` (every step) and ``--lanechange-output`` are written to a temporary
+directory and parsed with ``xml.etree.ElementTree.iterparse``; positions along
 the main road are the lane positions plus the edge offsets of ``main_edges`` (rows on the
 ramp edge are dropped: the vehicle has left the highway).
 

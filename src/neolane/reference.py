@@ -66,8 +66,8 @@ class Vehicle:
     [s]; wish, wish_since: the direction wanted at the last decisions and since when [s]
     (lc.persistence); entered: its insertion time [s]; v0: its desired speed [m/s] (the
     incident vehicle's: idm.v0, its own speed is spec.incident.speed); cls: HUMAN / CAV /
-    INCIDENT; route: MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups find this very
-    vehicle."""
+    INCIDENT; route: MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups
+    find this very vehicle."""
 
     vid: int
     cls: int

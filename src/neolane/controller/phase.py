@@ -80,7 +80,8 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
 
     p: the run record (controller.record); weights: the per-class matrix (WEIGHT_COLUMNS);
     x [m], v [m/s], v0 [m/s] (desired speed; the sentinels' too), lane, cls, route, next_lc
-    [s] (earliest next change), controlled (0: never decided here) indexed by vehicle id; t [s]; bc: the broadcast.
+    [s] (earliest next change), controlled (0: never decided here) indexed by vehicle id;
+    t [s]; bc: the broadcast.
     order, cnt and lane are updated in place. The applied changes, in application order,
     are written to out_id, out_from (the lane left) and out_reason (the dominant term of
     the incentive, on the lanes as they were when the change was applied); want and cands

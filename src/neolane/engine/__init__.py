@@ -132,8 +132,8 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
     out = np.zeros(N_METRICS)
     det_x, det = detector_arrays(spec, detectors)
     simulate_run(pack_run(spec)[()], pack_weights(spec), arr.times, arr.lanes, arr.classes,
-                 arr.routes, arr.desired_speeds, np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n,
-                 det_x, detectors.interval if detectors else 1.0, det)
+                 arr.routes, arr.desired_speeds, np.int64(seed), out, record_every, rec, rec_n,
+                 lcl, lcl_n, det_x, detectors.interval if detectors else 1.0, det)
     fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
     lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))
     return Recording(fcd, lc, out, arr, detectors, det)

@@ -105,22 +105,22 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, arr_v0, seed, 
 
     p: the run record (controller.record); weights: the per-class matrix
     (controller.record.WEIGHT_COLUMNS); arr_*: the arrival schedule (time [s], lane, class,
-    route, desired speed [m/s]) sorted by time; seed: the noise seed. rec_every > 0 records the FCD rows
-    (layout.FCD_COLUMNS) every rec_every steps into rec[rec_n[0]:] and the lane-change log
-    (layout.LC_COLUMNS) into lcl[lcl_n[0]:]. With a drain (p.drain_steps > 0) the run goes
-    on after its end until no routed vehicle is left; the accumulators are those at the
-    end, except the routed vehicles' ramp exits and failures.
+    route, desired speed [m/s]) sorted by time; seed: the noise seed. rec_every > 0 records
+    the FCD rows (layout.FCD_COLUMNS) every rec_every steps into rec[rec_n[0]:] and the
+    lane-change log (layout.LC_COLUMNS) into lcl[lcl_n[0]:]. With a drain (p.drain_steps >
+    0) the run goes on after its end until no routed vehicle is left; the accumulators are
+    those at the end, except the routed vehicles' ramp exits and failures.
 
     Trips (TRIPS, TT_SUM, DELAY_SUM, TT_P50, TT_P90) are those completed by the end: travel
     time = exit step's end - insertion step's end [s], delay = travel time - free-flow time
-    (road length / v0 at the road end, ramp_pos / v0 at the off-ramp; v0 the vehicle's own). Virtual loop
-    detectors at det_x (sorted positions [m] followed by +inf; every lane) accumulate into
-    det[k, d, lane, :] (layout.DET_*) each vehicle (the incident vehicle included) whose
-    front bumper passes det_x[d] (x < det_x[d] <= x') in a step before the end, k the
-    det_interval [s] it passes in (the crossing time interpolated linearly in the step), its
-    speed the step's mean (x' - x) / dt, and the time its body covers det_x[d] (front in
-    [det_x[d], det_x[d] + length), the motion linear in the step) into the interval of the
-    step's start. det_x and det None: no detectors (a specialisation
+    (road length / v0 at the road end, ramp_pos / v0 at the off-ramp; v0 the vehicle's own).
+    Virtual loop detectors at det_x (sorted positions [m] followed by +inf; every lane)
+    accumulate into det[k, d, lane, :] (layout.DET_*) each vehicle (the incident vehicle
+    included) whose front bumper passes det_x[d] (x < det_x[d] <= x') in a step before the
+    end, k the det_interval [s] it passes in (the crossing time interpolated linearly in the
+    step), its speed the step's mean (x' - x) / dt, and the time its body covers det_x[d]
+    (front in [det_x[d], det_x[d] + length), the motion linear in the step) into the
+    interval of the step's start. det_x and det None: no detectors (a specialisation
     compiled without the detector code: numba prunes ``if det is not None`` branches).
 
     Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
@@ -155,8 +155,8 @@ def new_state(p, cap, n_metrics):
 def init_state(p, arr_cls, arr_route, arr_v0, seed, det_x, s):
     """Reset the State s to t = 0 before the first insertion (step -1): empty lanes but
     the incident vehicle (id 0), arrivals i with class arr_cls[i], route arr_route[i] and
-    desired speed arr_v0[i] [m/s] as ids i + 1, the per-vehicle noise streams of ``seed``, the detectors det_x
-    (simulate_run) ahead of every vehicle."""
+    desired speed arr_v0[i] [m/s] as ids i + 1, the per-vehicle noise streams of ``seed``,
+    the detectors det_x (simulate_run) ahead of every vehicle."""
     cap = s.x.shape[0] - 2
     front = cap
     back = cap + 1
@@ -545,5 +545,6 @@ def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, arr_v0, n_arr, seeds,
         counter = np.zeros(1, np.int64)
         n = n_arr[r]
         simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
-                     arr_route[r, :n], arr_v0[r, :n], seeds[r], out[r], 0, rec, counter, lcl, counter,
+                     arr_route[r, :n], arr_v0[r, :n], seeds[r], out[r], 0, rec, counter, lcl,
+                     counter,
                      None, 1.0, None)
