@@ -486,7 +486,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             path = Path(opts.plot)
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
-                time_space(rec, path, spec.road.n_lanes, title, spec.idm.v0,
+                time_space(rec, path, spec.road.n_lanes, title, spec.idm.v0_max,
                            spec.road.ramp_pos)
             except OSError as e:
                 raise OutputError(f"plot: cannot write {path}: {e.strerror or e}") from None

@@ -39,7 +39,7 @@ def write(rec: Recording, spec: RunSpec, opts: RunOptions, title: str) -> list[P
     if opts.heatmap:
         jobs.append(("heatmap", lambda p: plots.heatmap(
             rec, p, spec.road.n_lanes, spec.road.length, f"Speed heatmap: {title}",
-            spec.idm.v0, spec.road.ramp_pos)))
+            spec.idm.v0_max, spec.road.ramp_pos)))
     if opts.fd:
         jobs.append(("fd", lambda p: plots.fundamental_diagram(
             table(rec, spec.idm.length), p, title, spec.idm)))

@@ -519,7 +519,7 @@ def types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Pat
     from neolane.backends import sumo_network as net
 
     inc = spec.incident
-    cap = spec.idm.v0 * (1.0 + 2.0 * spec.idm.v0_spread)
+    cap = spec.idm.v0_max
     lines = ["<routes>",
              vtype_xml(spec, "human", spec.idm.v0, lc_assertive=lc_assertive, speed_cap=cap),
              vtype_xml(spec, "cav", spec.idm.v0, lc_assertive=lc_assertive, speed_cap=cap)]

@@ -163,8 +163,8 @@ def write_outputs(r: Replayed, out: Path, version: str, trajectories: str = ".cs
         out.mkdir(parents=True, exist_ok=True)
         written = write_recording(out / f"trajectories{trajectories}", r.recording, run.spec)
         figure = out / "time_space.png"
-        time_space(r.recording, figure, run.spec.road.n_lanes, title(run), run.spec.idm.v0,
-                   run.spec.road.ramp_pos)
+        time_space(r.recording, figure, run.spec.road.n_lanes, title(run),
+                   run.spec.idm.v0_max, run.spec.road.ramp_pos)
         config = out / "run.config.toml"
         config.write_text(dump_toml(run.spec, options(run), version), encoding="utf-8")
         page = view_recording(r.recording, run.spec, out / "run.html", title(run))

@@ -83,6 +83,12 @@ class IDMParams(Section):
         None, "m/s2", "largest deceleration IDM may ask of a vehicle at its insertion speed "
         "(none: b)", type=float, range="(0, 20]", compiled=True)
 
+    @property
+    def v0_max(self) -> float:
+        """The largest desired speed a driver may have, v0 (1 + 2 v0_spread) [m/s]
+        (arrivals.speed_factors)."""
+        return self.v0 * (1.0 + 2.0 * self.v0_spread)
+
 
 @dataclass(frozen=True)
 class LaneChangeParams(Section):
