@@ -350,7 +350,12 @@ def reliability_page(outcomes: list[Outcome]) -> str:
         f"on the road at each record; runs needing more than {MAX_RECORDING_BYTES / 2 ** 30:g} "
         "GiB are refused before simulating, with the size they would need.",
         "- result stores: only neolane stores are opened (by the file's header, then its `runs` "
-        "table); reading is read-only, DuckDB's extension auto-install and auto-load are off; a "
+        "table); a store written before a setting existed that, at its default, reproduces the "
+        "runs before it (`experiments.grid.UNKEYED_AT_DEFAULT`: `idm.v0_spread`) is not "
+        "refused: a sweep adds the column (one transaction: an interruption leaves the store "
+        "as it was), a reader sees it through a temporary view and changes nothing "
+        "(`tests/test_hostile_store.py`); reading is read-only, DuckDB's extension "
+        "auto-install and auto-load are off; a "
         "sweep releases the file between batch commits, so `neolane results export` reads a "
         "store while a sweep writes it.",
         "",

@@ -149,3 +149,31 @@ def test_a_store_older_than_a_setting_gets_its_column_and_keeps_its_runs(tmp_pat
     con.close()
     assert names == COLUMN_NAMES
     assert values == [(0.0,)] * 4 + [(0.1,)]
+
+
+def test_a_reader_of_an_older_store_leaves_it_unchanged_and_sees_the_default(tmp_path):
+    """Reading a store written before idm.v0_spread existed (results export, summary,
+    replay) changes nothing in the file, and the missing column reads as its default."""
+    import duckdb
+
+    from neolane.experiments.replay import find
+
+    path = tmp_path / "old.duckdb"
+    runs = expand(BASE, {"inflow": [800.0]}, [1, 2])
+    with Store(path) as store:
+        execute(runs, store, jobs=1, progress=False)
+    con = duckdb.connect(str(path))
+    con.execute("ALTER TABLE runs DROP COLUMN idm_v0_spread")
+    con.execute("CHECKPOINT")
+    con.close()
+    before = path.read_bytes()
+    store = Store(path, create=False)
+    assert store.keys() == {r.key for r in runs}
+    names, rows = store.select("SELECT idm_v0_spread, key FROM runs")
+    assert [r[0] for r in rows] == [0.0, 0.0]
+    assert find(store, runs[1].key).spec == runs[1].spec
+    export = store.export(tmp_path / "old.csv")
+    with open(export, newline="") as f:
+        header = next(csv.reader(f))
+    assert header == COLUMN_NAMES
+    assert path.read_bytes() == before

@@ -75,6 +75,11 @@ an older store ran with: such a store gets them (Store._add_columns)."""
 EXPORT_SUFFIXES = (".csv", ".parquet")
 
 
+def _quoted(name: str) -> str:
+    """An SQL identifier in double quotes."""
+    return '"' + name.replace('"', '""') + '"'
+
+
 def file_kind(path: Path) -> str | None:
     """None when ``path`` starts like a DuckDB database, else what it looks like (for the
     message). Reads the first bytes only."""
@@ -99,13 +104,17 @@ def file_kind(path: Path) -> str | None:
 
 class Store:
     """A neolane result file. ``create``: make a new store when ``path`` does not exist
-    (else NotAStore). ``verify``: read every stored value once (a damaged file is refused
-    before anything is added to it). Use as a context manager: leaving it checkpoints what
-    was written into the database file."""
+    (else NotAStore); a store opened with ``create`` is one to add runs to, and one written
+    before a setting of ADDED_SETTINGS existed gets its column (Store._add_columns), while
+    a reader (``create=False``) leaves the file as it is and sees the column through a
+    view. ``verify``: read every stored value once (a damaged file is refused before
+    anything is added to it). Use as a context manager: leaving it checkpoints what was
+    written into the database file."""
 
     def __init__(self, path: str | Path, create: bool = True, verify: bool = False):
         self.path = Path(path)
         self._written = False
+        self._missing: list[str] = []
         if not self.path.exists():
             if not create:
                 raise NotAStore(f"store: file not found: {self.path}")
@@ -116,8 +125,10 @@ class Store:
                             "(left unchanged)")
         with self._connect(read_only=True) as con:
             missing = self._check_table(con)
-        if missing:
+        if missing and create:
             self._add_columns(missing)
+        else:
+            self._missing = missing
         with self._connect(read_only=True) as con:
             if verify:
                 self._run(con, "SELECT count(*), bit_xor(hash(COLUMNS(*))) FROM runs")
@@ -179,6 +190,10 @@ class Store:
                                      f"{one_line(e)}") from None
                 raise StoreError(f"store: cannot open {self.path}: {one_line(e)}") from None
         try:
+            if read_only and self._missing:  # a reader of an older store (see Store)
+                table = f"{_quoted(self._catalog(con))}.main.runs"
+                self._run(con, f"CREATE TEMP VIEW runs AS SELECT "
+                               f"{self._select(self._missing)} FROM {table}")
             if not read_only:
                 # the log is replayed by the next connection (kept small: checkpointed
                 # into the file past WAL_LIMIT, and when the Store closes)
@@ -228,8 +243,7 @@ class Store:
         ones filled with their settings' defaults (the values the stored runs ran with),
         in one transaction: an interruption leaves the store as it was."""
         cols = ", ".join(f'"{c}" {t}' for c, t in COLUMNS)
-        select = ", ".join(f"{ADDED_SETTINGS[c]!r} AS \"{c}\"" if c in missing else f'"{c}"'
-                           for c in COLUMN_NAMES)
+        select = self._select(missing)
         with self._connect(read_only=False) as con:
             self._run(con, "BEGIN TRANSACTION")
             self._run(con, f"CREATE TABLE runs_new ({cols})")
@@ -238,6 +252,17 @@ class Store:
             self._run(con, "ALTER TABLE runs_new RENAME TO runs")
             self._run(con, "COMMIT")
             self._run(con, "CHECKPOINT")
+
+    @staticmethod
+    def _select(missing: list[str]) -> str:
+        """The select list of COLUMNS over a runs table without the ``missing`` columns:
+        those are their settings' defaults."""
+        types = dict(COLUMNS)
+        return ", ".join(f'CAST({ADDED_SETTINGS[c]!r} AS {types[c]}) AS "{c}"'
+                         if c in missing else f'"{c}"' for c in COLUMN_NAMES)
+
+    def _catalog(self, con) -> str:
+        return self._run(con, "SELECT current_database()").fetchone()[0]
 
     def __enter__(self) -> "Store":
         return self
