@@ -268,3 +268,10 @@ def test_reproduction_page_puts_the_presets_side_by_side(tmp_path, capsys):
     assert (docs / "figures" / "realistic" / "report.md").exists()
     assert "[`paper`](figures/paper/report.md)" in page
     assert "![fig3_mandatory](figures/realistic/fig3_mandatory.png)" in page
+
+
+def test_small_failure_rates_keep_their_digits_in_the_findings():
+    from neolane.experiments.report import _p
+
+    assert [_p(r) for r in (0.0, 0.00012, 0.00049, 0.0005, 0.062, 0.764)] == [
+        "0.000", "1.2e-04", "4.9e-04", "0.001", "0.062", "0.764"]

@@ -24,7 +24,13 @@ def _g(s):
 
 
 def _r(s):
-    return f"{s['mean']:.3f} [{s['low']:.3f}, {s['high']:.3f}]" if s["n"] > 1 else "n/a"
+    return f"{_p(s['mean'])} [{_p(s['low'])}, {_p(s['high'])}]" if s["n"] > 1 else "n/a"
+
+
+def _p(rate: float) -> str:
+    """A rate [-] with three decimals; one below 0.0005 but not 0 with two significant
+    digits (so that a verdict on a handful of failures does not read '0.000 vs 0.000')."""
+    return f"{rate:.1e}" if 0.0 < abs(rate) < 0.0005 else f"{rate:.3f}"
 
 
 def _verdict(ok: list[bool]) -> str:
@@ -164,7 +170,7 @@ def _mandatory_findings(res: Results) -> list[Finding]:
                     f"when human-driven; average speed change {_g(speed_gain)} (all "
                     f"penetrations); reference without the slow vehicle: failure rate "
                     f"{_r(reference)} (humans only)",
-                    f"CAV failures {cav_fail['mean']:.3f} vs {same_as_humans['mean']:.3f}",
+                    f"CAV failures {_p(cav_fail['mean'])} vs {_p(same_as_humans['mean'])}",
                     ratio)]
 
 
@@ -183,9 +189,9 @@ def _detection_findings(res: Results, design: Design) -> list[Finding]:
                     _verdict(ok),
                     f"discretionary total gain {_g(clean)} without noise, {_g(noisy)} at "
                     f"σx = {sx:g} m, σv = {sv:g} m/s; mandatory CAV failure "
-                    f"rate {f0['mean']:.3f} -> {f1['mean']:.3f}",
+                    f"rate {_p(f0['mean'])} -> {_p(f1['mean'])}",
                     f"{clean['mean']:+.2f}->{noisy['mean']:+.2f}%, failures "
-                    f"{f0['mean']:.3f}->{f1['mean']:.3f}", noisy["mean"] - clean["mean"])]
+                    f"{_p(f0['mean'])}->{_p(f1['mean'])}", noisy["mean"] - clean["mean"])]
 
 
 def _mean(values: list[float]) -> float:
