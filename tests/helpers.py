@@ -14,7 +14,7 @@ SMALL_SPEC_FIELDS = {
     "routed_share": "demand.routed_share",
     "kind": "incident.kind", "inc_lane": "incident.lane", "inc_pos": "incident.pos",
     "inc_speed": "incident.speed",
-    "accel_noise": "idm.accel_noise",
+    "accel_noise": "idm.accel_noise", "v0_spread": "idm.v0_spread",
     "sigma_x": "detection.sigma_x", "sigma_v": "detection.sigma_v",
     "horizon": "sim.horizon", "dt": "sim.dt", "stop_on_exit": "sim.stop_when_incident_exits",
 }

@@ -12,12 +12,13 @@ from neolane.controller.phase import front_to_back
 from neolane.settings import LaneChangeParams
 
 specs = st.builds(
-    lambda length, lanes, inflow, pen, kind, pos_frac, speed, noise, cooldown, model, ramp:
+    lambda length, lanes, inflow, pen, kind, pos_frac, speed, noise, cooldown, model, ramp,
+    spread:
     small_spec(
         length=length, n_lanes=lanes, ramp_pos=length * 0.8 if ramp else None,
         inflow=inflow, penetration=pen, routed_share=0.3 if ramp else 0.0,
         kind=kind, inc_pos=length * pos_frac, inc_speed=speed if kind == "slow" else 0.0,
-        accel_noise=noise, horizon=90.0,
+        accel_noise=noise, v0_spread=spread, horizon=90.0,
         lc=LaneChangeParams(cooldown=cooldown), cav=MODELS[model]),
     length=st.floats(200.0, 1000.0),
     lanes=st.integers(1, 4),
@@ -30,6 +31,7 @@ specs = st.builds(
     cooldown=st.sampled_from([0.0, 3.0]),
     model=st.sampled_from(sorted(MODELS)),
     ramp=st.booleans(),
+    spread=st.sampled_from([0.0, 0.1, 0.3]),
 )
 
 SETTINGS = settings(max_examples=30, deadline=None,
