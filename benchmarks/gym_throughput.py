@@ -9,8 +9,9 @@ those whose decision is taken at that step, the cooldown over, are counted apart
 "ready"). The vector env steps the paper's discretionary scenario (stopped incident,
 1200 veh/h/lane, 20% CAVs) with uniformly random actions, timed after a warm-up of
 150 s (the road filled, the queue at the incident formed); the engine alone runs 32 runs
-of 1200 s of the same scenario. highway-v0 (pip install 'neolane[bench]') runs with its default configuration
-(50 vehicles, 15 Hz simulation, one action per second), random actions.
+of 1200 s of the same scenario. highway-v0 (pip install 'neolane[bench]') runs with its
+default configuration (50 vehicles, 15 Hz simulation, one action per second), random
+actions.
 """
 
 from __future__ import annotations

@@ -302,3 +302,33 @@ def test_script_writes_the_table(tmp_path):
                   "SUMO LC2013"):
         assert label in text
     assert "Checks that failed" not in text
+
+
+def test_sumo_drives_the_engine_drivers_own_desired_speeds(tmp_path):
+    """With idm.v0_spread > 0 each SUMO vehicle gets speedFactor = its engine driver's
+    v0_i / v0 (none without a spread), and SUMO lets the faster drivers exceed v0: on a
+    free road the fastest SUMO speed is the fastest driver's desired speed, not v0."""
+    from neolane.arrivals import schedule
+    from neolane.experiments.grid import make_run
+
+    point = {**y.base_point("discretionary", "none", 300.0, 120.0), "idm.v0_spread": 0.1}
+    spec = make_run(point, SEED).spec
+    arr = schedule(spec, SEED)
+    y.write_vehicles(spec, arr, 120.0, tmp_path / "v.rou.xml")
+    text = (tmp_path / "v.rou.xml").read_text()
+    for k in (0, 5):
+        assert f'id="v{k + 1}"' in text
+        assert f'speedFactor="{float(arr.desired_speeds[k]) / spec.idm.v0!r}"' in text
+    y.write_vehicles(make_run({**point, "idm.v0_spread": 0.0}, SEED).spec, arr, 120.0,
+                     tmp_path / "w.rou.xml")
+    assert "speedFactor" not in (tmp_path / "w.rou.xml").read_text()
+    s = y.sumo_native(spec, SEED, 120.0, depart_speed="desired")
+    fcd = s["fcd"]
+    o = np.lexsort((fcd["time"], fcd["id"]))
+    vid, t, pos = fcd["id"][o], fcd["time"][o], fcd["pos"][o]
+    same = (vid[1:] == vid[:-1]) & (t[1:] - t[:-1] > 0)
+    speed = (pos[1:] - pos[:-1])[same] / (t[1:] - t[:-1])[same]
+    written = arr.desired_speeds[arr.times <= 120.0]
+    assert written.max() > 1.05 * spec.idm.v0
+    assert speed.max() > 1.03 * spec.idm.v0
+    assert speed.max() <= written.max() + 1e-6

@@ -458,8 +458,7 @@ def run_seed(case: str, inflow: float, seed: int, engines: list[tuple[str, dict]
         t_stop = m["t_last"] if t_stop is None else max(t_stop, m["t_last"])
     spec = make_run(sumo_point, seed).spec
     if drivers_spread:  # SUMO drives the first engine run's drivers (their speedFactor)
-        spec = dataclasses.replace(spec, idm=dataclasses.replace(spec.idm,
-                                                                 v0_spread=drivers_spread))
+        spec = spec.replace(idm=dataclasses.replace(spec.idm, v0_spread=drivers_spread))
     s = sumo_native(spec, seed, t_end, depart_speed=depart_speed, t_stop=t_stop)
     m = lc_metrics(s["fcd"], s["lane_changes"], routed_ids_of(s["arrivals"]),
                    fail_position(spec), entered_by=t_end)

@@ -17,6 +17,7 @@ import numpy as np
 
 from neolane.codes import CAV, HUMAN, MAIN, RAMP
 from neolane.settings import RunSpec
+from neolane.settings.spec import V0_TRUNCATION
 
 
 @dataclass(frozen=True)
@@ -59,10 +60,10 @@ def schedule(spec: RunSpec, seed: int) -> Arrivals:
 def speed_factors(rng: np.random.Generator, n: int, spread: float) -> np.ndarray:
     """n desired-speed factors f ~ N(1, spread), each redrawn until it lies in
     [1 - 2 spread, 1 + 2 spread] (SUMO's ``normc`` speedFactor distribution, truncated at
-    two standard deviations)."""
+    V0_TRUNCATION = 2 standard deviations)."""
     f = rng.normal(1.0, spread, n)
     while True:
-        out = np.abs(f - 1.0) > 2.0 * spread
+        out = np.abs(f - 1.0) > V0_TRUNCATION * spread
         if not out.any():
             return f
         f[out] = rng.normal(1.0, spread, int(out.sum()))

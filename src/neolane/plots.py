@@ -117,8 +117,8 @@ def heatmap(rec: Recording, path: str | Path, n_lanes: int, length: float, title
 
 def fundamental_diagram(det_table: dict, path: str | Path, title: str, idm=None) -> None:
     """Flow [veh/h] against density [veh/km] of every detector interval in which a vehicle
-    passed or stood over the detector, one colour and marker per lane, with the IDM's noise-free equilibrium curve when ``idm``
-    (settings.IDMParams) is given."""
+    passed or stood over the detector, one colour and marker per lane, with the IDM's
+    noise-free equilibrium curve when ``idm`` (settings.IDMParams) is given."""
     from neolane.detectors import idm_equilibrium
 
     plt = _pyplot()

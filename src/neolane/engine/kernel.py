@@ -546,5 +546,4 @@ def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, arr_v0, n_arr, seeds,
         n = n_arr[r]
         simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
                      arr_route[r, :n], arr_v0[r, :n], seeds[r], out[r], 0, rec, counter, lcl,
-                     counter,
-                     None, 1.0, None)
+                     counter, None, 1.0, None)

@@ -18,6 +18,8 @@ INCIDENT_KINDS = ("none", "stopped", "slow")
 DOWNSTREAM_SCOPES = ("all", "incident-lane", "leaving")
 """Scopes of the downstream term; their index is the compiled code."""
 NOISE_SCALINGS = ("sqrt-dt", "per-step")
+V0_TRUNCATION = 2.0
+"""Desired-speed factors are redrawn beyond this many standard deviations (idm.v0_spread)."""
 """Scalings of the acceleration noise with the step; their index is the compiled code."""
 
 
@@ -87,7 +89,7 @@ class IDMParams(Section):
     def v0_max(self) -> float:
         """The largest desired speed a driver may have, v0 (1 + 2 v0_spread) [m/s]
         (arrivals.speed_factors)."""
-        return self.v0 * (1.0 + 2.0 * self.v0_spread)
+        return self.v0 * (1.0 + V0_TRUNCATION * self.v0_spread)
 
 
 @dataclass(frozen=True)
