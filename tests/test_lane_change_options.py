@@ -56,6 +56,25 @@ def test_engine_equals_reference_with_every_option_on(seed):
     assert eng.metrics[L.T_DRAIN] > 0
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("scenario", ["mandatory", "discretionary"])
+def test_engine_equals_reference_with_the_accumulated_speed_gain(scenario, seed):
+    keep_right = {f"{c}.{k}": v for c in ("human", "cav") for k, v in (
+        ("lc_model", "mobil-keep-right"), ("keep_right_time", 2.0),
+        ("speed_gain_threshold", 0.2))}
+    if scenario == "mandatory":  # routed vehicles: their changes to the right are strategic
+        spec = _short_mandatory(**keep_right, **{"lc.merge_distance": 300.0,
+                                                 "idm.v0_spread": 0.15, "lc.cooldown": 2.0})
+    else:  # a stopped incident: changes away from it within 100 m are strategic
+        spec = scenarios.build("discretionary", "stopped", **keep_right, **{
+            "road.length": 700.0, "incident.pos": 450.0, "sim.horizon": 120.0,
+            "demand.inflow": 1200.0, "idm.v0_spread": 0.15, "lc.cooldown": 2.0})
+    eng = engine.simulate_recorded(spec, seed, record_every=2)
+    ref = run_reference(spec, seed, record_every=2)
+    _same(eng, ref)
+    assert set(eng.lane_changes["to"] - eng.lane_changes["from"]) == {-1, 1}
+
+
 def test_merging_speed_adaptation_is_applied_identically():
     spec = _short_mandatory("none", **REALISTIC_LC, **{"demand.routed_share": 0.5,
                                                        "idm.accel_noise": 0.0})

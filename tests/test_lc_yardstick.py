@@ -62,6 +62,9 @@ def test_metrics_hand_checked_reversal_and_rates():
     assert m["lc_per_veh"] == pytest.approx(2.0)
     assert m["early"] == 2 and m["early_per_veh"] == pytest.approx(1.0)  # pos 20, 100 < 250
     assert math.isnan(m["failure_rate"])  # no off-ramp
+    # space-mean speed: 1500 m in 2 x 50 s
+    assert m["hours"] == pytest.approx(100.0 / 3600.0)
+    assert m["mean_speed"] == pytest.approx(15.0)
 
     # the brief's example alone: 0 -> 1 at t = 1, 1 -> 0 at t = 5: one reversal, share 0.5,
     # 2 changes / distance

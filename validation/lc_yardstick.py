@@ -116,10 +116,11 @@ def lc_metrics(fcd: dict, lane_changes: dict, routed_ids, fail_pos: float | None
     vehicle ``incident_id`` is left out of everything, and so is every vehicle first seen
     after ``entered_by`` [s] (None: none is; a run that goes on after its demand ends).
 
-    Returns the counts (vehicles, km, changes, reversed, early, routed, routed_passed,
-    routed_failed, routed_unresolved = routed vehicles never at 1890 m) and the ratios
-    (failure_rate, lc_per_km, lc_per_veh, reversed_share, early_per_veh; NaN without a
-    denominator).
+    Returns the counts (vehicles, km, hours: the time the counted vehicles were seen,
+    changes, reversed, early, routed, routed_passed, routed_failed, routed_unresolved =
+    routed vehicles never at 1890 m) and the ratios (failure_rate, lc_per_km, lc_per_veh,
+    reversed_share, early_per_veh, mean_speed = distance / time [m/s], the space-mean
+    speed; NaN without a denominator).
     """
     vid = np.asarray(fcd["id"], np.int64)
     keep = vid != incident_id
@@ -140,6 +141,11 @@ def lc_metrics(fcd: dict, lane_changes: dict, routed_ids, fail_pos: float | None
     np.minimum.at(lo, inv, pos)
     np.maximum.at(hi, inv, pos)
     km = float(np.sum(hi - lo)) / 1000.0 if n_veh else 0.0
+    t_lo = np.full(n_veh, np.inf)
+    t_hi = np.full(n_veh, -np.inf)
+    np.minimum.at(t_lo, inv, t)
+    np.maximum.at(t_hi, inv, t)
+    hours = float(np.sum(t_hi - t_lo)) / 3600.0 if n_veh else 0.0
 
     lid = np.asarray(lane_changes["id"], np.int64)
     lkeep = np.isin(lid, ids)  # the counted vehicles' changes
@@ -173,12 +179,13 @@ def lc_metrics(fcd: dict, lane_changes: dict, routed_ids, fail_pos: float | None
     def ratio(a, b):
         return a / b if b > 0 else math.nan
 
-    return {"vehicles": n_veh, "km": km, "changes": n_lc, "reversed": n_rev,
+    return {"vehicles": n_veh, "km": km, "hours": hours, "changes": n_lc, "reversed": n_rev,
             "early": n_early, "routed": n_routed, "routed_passed": passed,
             "routed_failed": failed, "routed_unresolved": n_routed - passed,
             "failure_rate": ratio(failed, passed) if fail_pos is not None else math.nan,
             "lc_per_km": ratio(n_lc, km), "lc_per_veh": ratio(n_lc, n_veh),
-            "reversed_share": ratio(n_rev, n_lc), "early_per_veh": ratio(n_early, n_veh)}
+            "reversed_share": ratio(n_rev, n_lc), "early_per_veh": ratio(n_early, n_veh),
+            "mean_speed": ratio(km, hours) / 3.6}
 
 
 def lane_changes_from_fcd(fcd: dict) -> dict:
@@ -485,7 +492,8 @@ METRIC_COLUMNS = (("failure_rate", "off-ramp failure", "pct"),
                   ("lc_per_km", "LC per veh-km", "f2"),
                   ("lc_per_veh", "LC per veh", "f2"),
                   ("reversed_share", "reversed in 10 s", "pct"),
-                  ("early_per_veh", "LC in first 250 m per veh", "f2"))
+                  ("early_per_veh", "LC in first 250 m per veh", "f2"),
+                  ("mean_speed", "mean speed [m/s]", "f2"))
 
 
 def _num(x: float, kind: str) -> str:
@@ -517,7 +525,8 @@ def _mean(rows: list[dict], key: str) -> float:
 
 def tables(outcomes: list[dict], labels: list[str]) -> str:
     """The issue-style table (one row per case and inflow; per simulator: failure / LC
-    per veh-km / LC per veh / reversed in 10 s / LC in first 250 m per veh) and the detail
+    per veh-km / LC per veh / reversed in 10 s / LC in first 250 m per veh / mean speed)
+    and the detail
     table (means with 95% intervals (_interval), vehicles, routed vehicles past 1890 m)."""
     groups: dict = {}
     for o in outcomes:
@@ -526,9 +535,9 @@ def tables(outcomes: list[dict], labels: list[str]) -> str:
     names = {c[0]: c[1] for c in CASES}
     order = [(c[0], inflow) for c in CASES for inflow in sorted({o["inflow"] for o in outcomes
                                                                  if o["case"] == c[0]})]
+    figures = " / ".join(h.replace("off-ramp ", "") for _, h, _ in METRIC_COLUMNS)
     head = ("| scenario | inflow [veh/h/lane] | " + " | ".join(
-        f"{lab}: failure / LC per veh-km / LC per veh / reversed in 10 s / LC in first 250 m "
-        f"per veh" for lab in labels) + " |")
+        f"{lab}: {figures}" for lab in labels) + " |")
     lines = [head, "|---|---|" + "---|" * len(labels)]
     for case, inflow in order:
         cells = []

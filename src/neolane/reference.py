@@ -63,8 +63,8 @@ class Vehicle:
     """One vehicle. x: front-bumper position [m]; v: speed [m/s]; accel: the acceleration
     applied in the last step, noise included [m/s2]; next_change: earliest time of its next
     lane change [s]; last_from, last_change: the lane left with its last change and when
-    [s]; wish, wish_since: the direction wanted at the last decisions and since when [s]
-    (lc.persistence); entered: its insertion time [s]; v0: its desired speed [m/s] (the
+    [s]; wish, wish_since, wish_gain: the direction wanted at the last decisions, since when
+    [s] and its accumulated relative gain [s] (:func:`hold`); entered: its insertion time [s]; v0: its desired speed [m/s] (the
     incident vehicle's: idm.v0, its own speed is spec.incident.speed); cls: HUMAN / CAV /
     INCIDENT; route: MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups
     find this very vehicle."""
@@ -81,6 +81,7 @@ class Vehicle:
     last_change: float = 0.0
     wish: int = 0
     wish_since: float = 0.0
+    wish_gain: float = 0.0
     entered: float = 0.0
     v0: float = math.nan
 
@@ -477,16 +478,53 @@ def wanted_direction(spec: RunSpec, lanes: list[list[Vehicle]], veh: Vehicle,
     return best_dir, best
 
 
-def dwell(spec: RunSpec, veh: Vehicle, direction: int, g: float) -> float:
-    """How long [s] a wanted change must have qualified before it is made: a keep-right
-    change (to the right, above the threshold only thanks to the bias) of a
-    mobil-keep-right driver waits keep_right_time; every change waits lc.persistence."""
+def hold(spec: RunSpec, veh: Vehicle, direction: int, g: float, t: float,
+         strategic: bool) -> int:
+    """The direction veh may change to at time t [s], given its wanted direction (the best
+    safe one above the threshold; 0: none) and its incentive g [m/s2]; 0 while the change
+    must wait.
+
+    Every change waits until its direction has been wanted at every decision for
+    lc.persistence [s] (the timer restarts when the wanted direction changes). A keep-right
+    change (to the right, above the threshold only thanks to the bias, of a mobil-keep-right
+    driver) also waits keep_right_time. Any other change that is not strategic (towards the
+    ramp, or away from a stopped leader within 100 m) also waits until the relative gain
+    accumulated in its direction (signed, + left) reaches the class's speed_gain_threshold
+    [s]: a decision with a wanted direction adds dt * g * 1 s / max(v, 10 m/s) in it
+    (from 0 when the sum pointed the other way), one without (or with a keep-right change)
+    halves it per second. The sum is spent when a change is decided."""
+    if direction == 0 or direction != veh.wish:
+        veh.wish, veh.wish_since = direction, t
     w = weights_of(spec, veh)
-    need = spec.lc.persistence
-    if (w.lc_model == "mobil-keep-right" and direction < 0
-            and g - w.bias_right <= spec.lc.threshold):
+    keep_right = (direction < 0 and w.lc_model == "mobil-keep-right"
+                  and g - w.bias_right <= spec.lc.threshold)
+    need, gain_need = spec.lc.persistence, 0.0
+    if direction == 0 or keep_right:
+        veh.wish_gain *= 0.5 ** spec.sim.dt
+    else:
+        if veh.wish_gain * direction < 0.0:
+            veh.wish_gain = 0.0
+        veh.wish_gain += direction * spec.sim.dt * g * 1.0 / max(veh.v, 10.0)
+        if not strategic:
+            gain_need = w.speed_gain_threshold
+    if direction == 0:
+        return 0
+    if keep_right:
         need = max(need, w.keep_right_time)
-    return need
+    if t - veh.wish_since < need - 1e-9 or veh.wish_gain * direction < gain_need - 1e-12:
+        return 0
+    veh.wish_gain = 0.0
+    return direction
+
+
+def strategic_change(veh: Vehicle, direction: int, leader: Vehicle | None) -> bool:
+    """A change LC2013 makes for its route or to avoid getting stuck (no accumulated gain
+    needed): a routed vehicle's change to the right (towards the ramp), or any change away
+    from a stopped incident vehicle less than 100 m ahead."""
+    if veh.route == RAMP and direction < 0:
+        return True
+    return (leader is not None and leader.cls == INCIDENT and leader.v == 0.0
+            and leader.x - veh.x < 100.0)
 
 
 def covered_time(x: float, x_new: float, pos: float, length: float, dt: float) -> float:
@@ -593,10 +631,8 @@ class _Run:
             for veh in lane:
                 if may_change(spec, veh, t):
                     d, g = wanted_direction(spec, self.lanes, veh, self.bc)
-                    if d == 0 or d != veh.wish:
-                        veh.wish, veh.wish_since = d, t
-                    if d != 0 and t - veh.wish_since < dwell(spec, veh, d, g) - 1e-9:
-                        d = 0
+                    leader, _ = own_leader_follower(self.lanes[veh.lane], veh)
+                    d = hold(spec, veh, d, g, t, strategic_change(veh, d, leader))
                     if d != 0:
                         wanted.append((veh, d))
                     if (lc.merge_distance > 0.0 and veh.route == RAMP

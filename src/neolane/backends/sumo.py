@@ -71,7 +71,8 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     vehicles on the main road (id 0 is the incident vehicle when present); cls, route,
     next_lc [s], controlled: per-id arrays (size >= max id + 1); t [s], step: the time and
     index of this step; bc: the broadcast vector (updated in place, held between updates);
-    wish [ids, 2]: the wanted directions and since when (lc.persistence), held between steps.
+    wish [ids, 3]: the wanted directions, since when and their accumulated gains
+    (controller.phase.wish_hold), held between steps.
     Writes the accepted requests (id, target lane) to out_id/out_target; returns their count.
     """
     n = ids.shape[0]
@@ -250,7 +251,7 @@ class NeoController:
         self.cls = np.full(self._cap, -1, np.int64)
         self.route = np.zeros(self._cap, np.int64)
         self.next_lc = np.zeros(self._cap)
-        self.wish = np.zeros((self._cap, 2))  # wanted direction, since when [s]
+        self.wish = np.zeros((self._cap, 3))  # wanted direction, since when [s], gain [s]
         self.controlled = np.zeros(self._cap, np.int64)
         self.to_ramp = np.zeros(self._cap, np.bool_)
         self.last_lane = np.full(self._cap, -1, np.int64)
@@ -289,7 +290,7 @@ class NeoController:
             new = np.full(cap, fill, old.dtype)
             new[: self._cap] = old
             setattr(self, name, new)
-        wish = np.zeros((cap, 2))
+        wish = np.zeros((cap, 3))
         wish[: self._cap] = self.wish
         self.wish = wish
         self._cap = cap

@@ -48,9 +48,16 @@ def local_incentive(v, lane, target, a_c, d_old, v_lead, a_c_new, d_new, vl, ls,
 
 
 @njit(cache=True, inline="always")
+def keep_right_change(direction, g, threshold, w):
+    """Whether the wanted change (direction, whole incentive g [m/s2]) is a keep-right
+    change: to the right, above the threshold only thanks to the bias."""
+    return direction < 0 and g - w[W_BIAS_RIGHT] <= threshold
+
+
+@njit(cache=True, inline="always")
 def dwell(direction, g, threshold, w):
     """The time [s] the wanted change (direction, whole incentive g [m/s2]) must have
     qualified before it is made: keep_right_time for a keep-right change, else 0."""
-    if direction < 0 and g - w[W_BIAS_RIGHT] <= threshold:
+    if keep_right_change(direction, g, threshold, w):
         return w[W_KEEP_RIGHT_TIME]
     return 0.0

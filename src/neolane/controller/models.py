@@ -38,6 +38,15 @@ def local_incentive(v, lane, target, a_c, d_old, v_lead, a_c_new, d_new, vl, ls,
 
 
 @njit(cache=True, inline="always")
+def keep_right_change(direction, g, threshold, w):
+    """Whether the wanted change (direction, incentive g [m/s2]) is one the class's model
+    holds with its own dwell (keep_right.keep_right_change; never for mobil)."""
+    if w[W_MODEL] == MOBIL_KEEP_RIGHT:
+        return keep_right.keep_right_change(direction, g, threshold, w)
+    return False
+
+
+@njit(cache=True, inline="always")
 def dwell(direction, g, threshold, w):
     """The time [s] the class's model asks a wanted change (direction, incentive g
     [m/s2]) to have qualified before it is made (keep_right.dwell; 0 for mobil)."""

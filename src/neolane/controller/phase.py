@@ -20,13 +20,26 @@ from neolane.controller.incentive import W_LAMBDA_P, incentive
 from neolane.controller import mobil, models
 from neolane.controller.merging import merge_advice, merging_road, yield_advice
 from neolane.controller.mobil import current_lane_terms
-from neolane.controller.record import N_WEIGHTS
+from neolane.controller.record import N_WEIGHTS, column
 from neolane.controller.registry import MOBIL
 
 TARGET_LANE = 0
 """The off-ramp is reached from lane 0."""
 OVERRIDE_FREE = 2
 """An ``override`` entry leaving the vehicle's decision to its class's model."""
+W_SPEED_GAIN_THRESHOLD = column("speed_gain_threshold")
+GAIN_HORIZON = 1.0
+"""[s] the incentive g [m/s2] is read as the speed gain g * GAIN_HORIZON [m/s] of the
+next second (LC2013 compares the speeds of the near future, 1 s)."""
+GAIN_MIN_SPEED = 10.0
+"""[m/s] the relative gain is divided by max(v, GAIN_MIN_SPEED) (LC2013's
+RELGAIN_NORMALIZATION_MIN_SPEED)."""
+GAIN_DECAY = 0.5
+"""Per second, the accumulated gain decays by this factor while no direction is wanted
+(LC2013: mySpeedGainProbability *= 0.5 ** dt when the current lane is better)."""
+REACT_TO_STOPPED = 100.0
+"""[m] a change away from a stopped leader this close is strategic: it accumulates no gain
+(LC2013's REACT_TO_STOPPED_DISTANCE)."""
 
 
 @njit(cache=True)
@@ -88,7 +101,8 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
     are scratch arrays (size >= number of ids, want all zero). advice [m/s2] (by id):
     the decisions' acceleration caps (merging, yielding: controller.merging) are lowered in
     place; the longitudinal update applies and resets them. wish [ids, 2]: each vehicle's
-    wanted direction and since when [s] (lc.persistence, keep_right_time), updated in place.
+    wanted direction, since when [s] and its accumulated relative gain [s] (lc.persistence,
+    keep_right_time, speed_gain_threshold: wish_hold), updated in place.
     override (by id, or length 0: none): a policy's requested direction (-1 right, 0 keep,
     +1 left; OVERRIDE_FREE: the model's) replacing the decision of an eligible vehicle,
     made only when safe by the same criterion and re-checked like every decision
@@ -114,33 +128,58 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
 @njit(cache=True, inline="always")
 def paper_model(p, weights):
     """Both classes drive the paper's symmetric MOBIL and no change waits (lc.persistence
-    = 0; mobil has no keep-right dwell): the decisions compile with mobil.local_incentive
-    and no_hold, no dispatch in the inner loop (a branch there costs about 10% of the
-    engine's throughput, controller.models)."""
+    = 0, no speed_gain_threshold; mobil has no keep-right dwell): the decisions compile
+    with mobil.local_incentive and no_hold, no dispatch in the inner loop (a branch there
+    costs about 10% of the engine's throughput, controller.models)."""
     return (weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL
-            and p.lc_persistence == 0.0)
+            and p.lc_persistence == 0.0 and weights[HUMAN, W_SPEED_GAIN_THRESHOLD] == 0.0
+            and weights[CAV, W_SPEED_GAIN_THRESHOLD] == 0.0)
 
 
 @njit(cache=True, inline="always")
-def no_hold(wish, i, best_dir, best, threshold, w, t, persistence):
+def no_hold(wish, i, best_dir, best, threshold, w, t, hold_p, vi, strategic):
     """No change waits: the wanted direction is decided at once (the paper's model)."""
     return best_dir
 
 
 @njit(cache=True, inline="always")
-def wish_hold(wish, i, best_dir, best, threshold, w, t, persistence):
-    """The direction vehicle i may change to now: best_dir (incentive ``best`` [m/s2]) once
-    it has been wanted at every decision for lc.persistence [s], and for a keep-right
-    change for its model's dwell (models.dwell), else 0; wish[i] = (direction, since when
-    [s]) is updated in place (it restarts whenever the wanted direction changes)."""
+def wish_hold(wish, i, best_dir, best, threshold, w, t, hold_p, vi, strategic):
+    """The direction vehicle i (speed vi [m/s]) may change to now, or 0, given its best
+    safe direction best_dir (0: none) and that one's incentive ``best`` [m/s2]; hold_p =
+    (lc.persistence [s], the step dt [s], GAIN_DECAY ** dt).
+
+    Every change waits until its direction has been wanted at every decision for
+    lc.persistence; a keep-right change also for its model's dwell (models.dwell). Any
+    other change but a strategic one (``strategic``: towards the ramp, or away from a
+    stopped leader, decide) also waits until the relative gain accumulated in its
+    direction reaches the class's speed_gain_threshold [s], as SUMO LC2013's speed-gain
+    probability: each decision adds dt * best * GAIN_HORIZON / max(vi, GAIN_MIN_SPEED) in
+    the wanted direction (starting from 0 when it is the other one), and one with no such
+    direction (none safe above the threshold, or a keep-right change) lets it decay by
+    GAIN_DECAY per second. wish[i] = (direction, since when [s], signed accumulated gain
+    [s], + left) is updated in place; the gain is spent when a change is decided."""
+    persistence, dt, decay = hold_p
     if best_dir == 0 or wish[i, 0] != best_dir:
         wish[i, 0] = best_dir
         wish[i, 1] = t
     need = persistence
-    if best_dir != 0:
-        need = max(need, models.dwell(best_dir, best, threshold, w))
-    if t - wish[i, 1] < need - 1e-9:
+    keep_right = best_dir != 0 and models.keep_right_change(best_dir, best, threshold, w)
+    gain_need = 0.0
+    if best_dir == 0 or keep_right:
+        wish[i, 2] *= decay
+    else:
+        if wish[i, 2] * best_dir < 0.0:
+            wish[i, 2] = 0.0
+        wish[i, 2] += best_dir * dt * best * GAIN_HORIZON / max(vi, GAIN_MIN_SPEED)
+        if not strategic:
+            gain_need = w[W_SPEED_GAIN_THRESHOLD]
+    if best_dir == 0:
         return 0
+    if keep_right:
+        need = max(need, models.dwell(best_dir, best, threshold, w))
+    if t - wish[i, 1] < need - 1e-9 or wish[i, 2] * best_dir < gain_need - 1e-12:
+        return 0
+    wish[i, 2] = 0.0
     return best_dir
 
 
@@ -230,7 +269,7 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
     # the options' parameters as locals, read once (see _context)
     merge_distance, merge_decel = p.lc_merge_distance, p.lc_merge_decel
     b_safe_urgent, yield_decel = p.lc_b_safe_urgent, p.lc_yield_decel
-    persistence = p.lc_persistence
+    hold_p = (p.lc_persistence, p.sim_dt, GAIN_DECAY ** p.sim_dt)
     n_cand = 0
     for ln in range(nl):
         pr = 1
@@ -281,7 +320,12 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
                     best_dir = d
                 if d == req:
                     req_safe = safe
-            best_dir = hold(wish, i, best_dir, best, threshold, w, t, persistence)
+            # strategic (LC2013): towards the ramp, or away from a stopped leader close ahead
+            # (the distance first: the front sentinel at +inf has no class)
+            strategic = ((routed and best_dir < 0) or (x[lead] - xi < REACT_TO_STOPPED
+                                                       and cls[lead] == INCIDENT
+                                                       and v[lead] == 0.0))
+            best_dir = hold(wish, i, best_dir, best, threshold, w, t, hold_p, vi, strategic)
             if req != OVERRIDE_FREE:
                 best_dir = req if req_safe else 0
             if in_zone and best_dir != -1 and xi >= fail_pos - merge_distance:

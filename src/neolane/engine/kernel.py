@@ -142,7 +142,7 @@ def new_state(p, cap, n_metrics):
     return State(np.empty(cap + 2), np.empty(cap + 2), np.empty(cap + 2), np.empty(cap),
                  np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
                  np.empty(cap), np.empty(cap, np.int64), np.empty(cap), np.empty(cap),
-                 np.empty((cap, 2)), np.empty(cap, np.int64), np.empty((nl, cap + 2), np.int64),
+                 np.empty((cap, 3)), np.empty(cap, np.int64), np.empty((nl, cap + 2), np.int64),
                  np.empty(nl, np.int64), np.empty((nl, cap), np.int64), np.empty(nl, np.int64),
                  np.empty(nl, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
                  np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
@@ -173,7 +173,7 @@ def init_state(p, arr_cls, arr_route, arr_v0, seed, det_x, s):
     s.last_from[:] = -1  # the lane left with the last change
     s.last_lc[:] = 0.0  # the time of the last change [s]
     s.advice[:] = INF  # acceleration caps from the lane-change phase [m/s2]
-    s.wish[:] = 0.0  # wanted direction and since when [s] (lc.persistence)
+    s.wish[:] = 0.0  # wanted direction, since when [s], accumulated gain [s] (wish_hold)
     s.want[:] = 0
     s.order[:, 0] = front
     s.order[:, 1] = back

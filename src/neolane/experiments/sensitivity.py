@@ -32,6 +32,7 @@ CHOICES = {
     "safety criterion": ("ego-check",),
     "lane-change model": ("lc-model-mobil", "lc-model-keep-right"),
     "persistence": ("persistence",),
+    "accumulated speed gain": ("speed-gain-off", "speed-gain-lc2013"),
     "mandatory merges": ("merge-distance", "yield-decel"),
     "failure counts": ("drain",),
 }
