@@ -59,9 +59,9 @@ def test_engine_equals_reference_with_every_option_on(seed):
 @pytest.mark.parametrize("seed", [1, 2])
 @pytest.mark.parametrize("scenario", ["mandatory", "discretionary"])
 def test_engine_equals_reference_with_the_accumulated_speed_gain(scenario, seed):
-    keep_right = {f"{c}.{k}": v for c in ("human", "cav") for k, v in (
-        ("lc_model", "mobil-keep-right"), ("keep_right_time", 2.0),
-        ("speed_gain_threshold", 0.2))}
+    keep_right = {"lc.speed_gain_threshold": 0.2, **{
+        f"{c}.{k}": v for c in ("human", "cav") for k, v in (
+            ("lc_model", "mobil-keep-right"), ("keep_right_time", 2.0))}}
     if scenario == "mandatory":  # routed vehicles: their changes to the right are strategic
         spec = _short_mandatory(**keep_right, **{"lc.merge_distance": 300.0,
                                                  "idm.v0_spread": 0.15, "lc.cooldown": 2.0})

@@ -1,4 +1,4 @@
-"""The accumulated speed gain (per class ``speed_gain_threshold``, controller.phase.wish_hold):
+"""The accumulated speed gain (``lc.speed_gain_threshold``, controller.phase.wish_hold):
 a change other than a keep-right or a strategic one is made once the relative gain
 dt * g * 1 s / max(v, 10 m/s), summed over the decisions in its direction, reaches the
 threshold [s] (SUMO LC2013's speed-gain probability, threshold 0.2); the sum decays by half
@@ -14,20 +14,21 @@ from neolane.settings import LaneChangeParams, Weights
 
 THRESHOLD = LaneChangeParams().threshold  # 0.1 m/s2
 DT = 0.25
-HOLD = (0.0, DT, 0.5 ** DT)  # no persistence, the step, the decay per step
+# no persistence, LC2013's threshold 0.2 s, the step, the decay per step
+HOLD = (0.0, 0.2, DT, 0.5 ** DT)
 
 
 def weights(**kw):
-    return tuple(class_row(Weights(speed_gain_threshold=0.2, **kw)))
+    return tuple(class_row(Weights(**kw)))
 
 
 def decisions_until_change(w, direction, g, v, strategic=False, wish=None, t0=0.0,
-                           limit=200):
+                           limit=200, hold=HOLD):
     """Decide at t0, t0 + dt, ... with the same wanted direction and incentive until the
     change is allowed; returns how many decisions that took (the last included)."""
     wish = np.zeros((1, 3)) if wish is None else wish
     for k in range(1, limit + 1):
-        if wish_hold(wish, 0, direction, g, THRESHOLD, w, t0 + (k - 1) * DT, HOLD, v,
+        if wish_hold(wish, 0, direction, g, THRESHOLD, w, t0 + (k - 1) * DT, hold, v,
                      strategic) == direction:
             return k
     return None
@@ -46,8 +47,7 @@ def test_a_change_waits_until_its_gain_has_accumulated(g, v, steps):
 
 def test_strategic_changes_and_a_zero_threshold_do_not_wait():
     assert decisions_until_change(weights(), +1, 0.3, 20.0, strategic=True) == 1
-    w0 = tuple(class_row(Weights(speed_gain_threshold=0.0)))
-    assert decisions_until_change(w0, +1, 0.3, 20.0) == 1
+    assert decisions_until_change(weights(), +1, 0.3, 20.0, hold=(0.0, 0.0, DT, 0.5 ** DT)) == 1
 
 
 def test_the_gain_decays_by_half_per_second_without_a_wanted_direction():

@@ -64,9 +64,9 @@ class Vehicle:
     applied in the last step, noise included [m/s2]; next_change: earliest time of its next
     lane change [s]; last_from, last_change: the lane left with its last change and when
     [s]; wish, wish_since, wish_gain: the direction wanted at the last decisions, since when
-    [s] and its accumulated relative gain [s] (:func:`hold`); entered: its insertion time [s]; v0: its desired speed [m/s] (the
-    incident vehicle's: idm.v0, its own speed is spec.incident.speed); cls: HUMAN / CAV /
-    INCIDENT; route: MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups
+    [s] and its accumulated relative gain [s] (:func:`hold`); entered: its insertion time
+    [s]; v0: its desired speed [m/s] (the incident vehicle's: idm.v0, its own speed is
+    spec.incident.speed); cls: HUMAN / CAV / INCIDENT; route: MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups
     find this very vehicle."""
 
     vid: int
@@ -489,7 +489,7 @@ def hold(spec: RunSpec, veh: Vehicle, direction: int, g: float, t: float,
     change (to the right, above the threshold only thanks to the bias, of a mobil-keep-right
     driver) also waits keep_right_time. Any other change that is not strategic (towards the
     ramp, or away from a stopped leader within 100 m) also waits until the relative gain
-    accumulated in its direction (signed, + left) reaches the class's speed_gain_threshold
+    accumulated in its direction (signed, + left) reaches lc.speed_gain_threshold
     [s]: a decision with a wanted direction adds dt * g * 1 s / max(v, 10 m/s) in it
     (from 0 when the sum pointed the other way), one without (or with a keep-right change)
     halves it per second. The sum is spent when a change is decided."""
@@ -506,7 +506,7 @@ def hold(spec: RunSpec, veh: Vehicle, direction: int, g: float, t: float,
             veh.wish_gain = 0.0
         veh.wish_gain += direction * spec.sim.dt * g * 1.0 / max(veh.v, 10.0)
         if not strategic:
-            gain_need = w.speed_gain_threshold
+            gain_need = spec.lc.speed_gain_threshold
     if direction == 0:
         return 0
     if keep_right:

@@ -20,14 +20,13 @@ from neolane.controller.incentive import W_LAMBDA_P, incentive
 from neolane.controller import mobil, models
 from neolane.controller.merging import merge_advice, merging_road, yield_advice
 from neolane.controller.mobil import current_lane_terms
-from neolane.controller.record import N_WEIGHTS, column
+from neolane.controller.record import N_WEIGHTS
 from neolane.controller.registry import MOBIL
 
 TARGET_LANE = 0
 """The off-ramp is reached from lane 0."""
 OVERRIDE_FREE = 2
 """An ``override`` entry leaving the vehicle's decision to its class's model."""
-W_SPEED_GAIN_THRESHOLD = column("speed_gain_threshold")
 GAIN_HORIZON = 1.0
 """[s] the incentive g [m/s2] is read as the speed gain g * GAIN_HORIZON [m/s] of the
 next second (LC2013 compares the speeds of the near future, 1 s)."""
@@ -128,12 +127,11 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
 @njit(cache=True, inline="always")
 def paper_model(p, weights):
     """Both classes drive the paper's symmetric MOBIL and no change waits (lc.persistence
-    = 0, no speed_gain_threshold; mobil has no keep-right dwell): the decisions compile
+    = 0, lc.speed_gain_threshold = 0; mobil has no keep-right dwell): the decisions compile
     with mobil.local_incentive and no_hold, no dispatch in the inner loop (a branch there
     costs about 10% of the engine's throughput, controller.models)."""
     return (weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL
-            and p.lc_persistence == 0.0 and weights[HUMAN, W_SPEED_GAIN_THRESHOLD] == 0.0
-            and weights[CAV, W_SPEED_GAIN_THRESHOLD] == 0.0)
+            and p.lc_persistence == 0.0 and p.lc_speed_gain_threshold == 0.0)
 
 
 @njit(cache=True, inline="always")
@@ -146,19 +144,19 @@ def no_hold(wish, i, best_dir, best, threshold, w, t, hold_p, vi, strategic):
 def wish_hold(wish, i, best_dir, best, threshold, w, t, hold_p, vi, strategic):
     """The direction vehicle i (speed vi [m/s]) may change to now, or 0, given its best
     safe direction best_dir (0: none) and that one's incentive ``best`` [m/s2]; hold_p =
-    (lc.persistence [s], the step dt [s], GAIN_DECAY ** dt).
+    (lc.persistence [s], lc.speed_gain_threshold [s], the step dt [s], GAIN_DECAY ** dt).
 
     Every change waits until its direction has been wanted at every decision for
     lc.persistence; a keep-right change also for its model's dwell (models.dwell). Any
     other change but a strategic one (``strategic``: towards the ramp, or away from a
     stopped leader, decide) also waits until the relative gain accumulated in its
-    direction reaches the class's speed_gain_threshold [s], as SUMO LC2013's speed-gain
+    direction reaches lc.speed_gain_threshold [s], as SUMO LC2013's speed-gain
     probability: each decision adds dt * best * GAIN_HORIZON / max(vi, GAIN_MIN_SPEED) in
     the wanted direction (starting from 0 when it is the other one), and one with no such
     direction (none safe above the threshold, or a keep-right change) lets it decay by
     GAIN_DECAY per second. wish[i] = (direction, since when [s], signed accumulated gain
     [s], + left) is updated in place; the gain is spent when a change is decided."""
-    persistence, dt, decay = hold_p
+    persistence, gain_threshold, dt, decay = hold_p
     if best_dir == 0 or wish[i, 0] != best_dir:
         wish[i, 0] = best_dir
         wish[i, 1] = t
@@ -172,7 +170,7 @@ def wish_hold(wish, i, best_dir, best, threshold, w, t, hold_p, vi, strategic):
             wish[i, 2] = 0.0
         wish[i, 2] += best_dir * dt * best * GAIN_HORIZON / max(vi, GAIN_MIN_SPEED)
         if not strategic:
-            gain_need = w[W_SPEED_GAIN_THRESHOLD]
+            gain_need = gain_threshold
     if best_dir == 0:
         return 0
     if keep_right:
@@ -269,7 +267,7 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
     # the options' parameters as locals, read once (see _context)
     merge_distance, merge_decel = p.lc_merge_distance, p.lc_merge_decel
     b_safe_urgent, yield_decel = p.lc_b_safe_urgent, p.lc_yield_decel
-    hold_p = (p.lc_persistence, p.sim_dt, GAIN_DECAY ** p.sim_dt)
+    hold_p = (p.lc_persistence, p.lc_speed_gain_threshold, p.sim_dt, GAIN_DECAY ** p.sim_dt)
     n_cand = 0
     for ln in range(nl):
         pr = 1

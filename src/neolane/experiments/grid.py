@@ -38,8 +38,7 @@ def run_key(spec: RunSpec, seed: int) -> str:
     return _key(_spec_text(spec), seed)
 
 
-UNKEYED_AT_DEFAULT = (("idm", "v0_spread", 0.0), ("human", "speed_gain_threshold", 0.0),
-                      ("cav", "speed_gain_threshold", 0.0))
+UNKEYED_AT_DEFAULT = (("idm", "v0_spread", 0.0), ("lc", "speed_gain_threshold", 0.0))
 """Settings added after stores were first written: left out of the run key while at their
 default (the behaviour of the runs before them), so those stores stay valid."""
 

@@ -115,6 +115,11 @@ class LaneChangeParams(Section):
     persistence: float = setting(
         0.0, "s", "a change is made once its direction has qualified (safe, incentive above "
         "the threshold) at every decision for this long", range="[0, 60]", compiled=True)
+    speed_gain_threshold: float = setting(
+        0.0, "s", "a change that is neither a keep-right nor a strategic one is made once "
+        "its relative gain, accumulated over the decisions it has qualified at (the sum of "
+        "dt * g * 1 s / max(v, 10 m/s), g the incentive), reaches this (LC2013's speed-gain "
+        "threshold, 0.2 s; 0: at once)", range="[0, 60]", compiled=True)
     insert_hold: float = setting(
         0.0, "s", "no lane change in this time after insertion", range="[0, 600]",
         compiled=True)
@@ -168,11 +173,6 @@ class Weights(Section):
         0.0, "s", "a change to the right that only the keep-right bias makes worthwhile is "
         "made once it has qualified at every decision for this long (LC2013's "
         "KEEP_RIGHT_TIME; model mobil-keep-right only)", range="[0, 60]", compiled=True)
-    speed_gain_threshold: float = setting(
-        0.0, "s", "every other change is made once its relative gain, accumulated over the "
-        "decisions its direction has qualified at (the sum of dt * g * 1 s / max(v, 10 m/s), "
-        "g the incentive), reaches this (LC2013's speed-gain threshold, 0.2 s; 0: at once)",
-        range="[0, 60]", compiled=True)
     v_crit: float = setting(
         16.7, "m/s", "no passing on the right above this speed of the left lane's leader "
         "(model mobil-keep-right only)", range="[0, 100]", compiled=True)
