@@ -31,15 +31,25 @@ def play(env, policy, seed):
     return info["metrics"]
 
 
-@pytest.mark.parametrize("scenario, incident, policy, model", [
-    ("discretionary", "stopped", MOBILPolicy, "human"),
-    ("discretionary", "stopped", NEOPolicy, "neo"),
-    ("mandatory", None, NEOPolicy, "neo"),
+# the realistic rules: keep-right dwell and accumulated speed gain (memory held between
+# steps); the policy's CAV weights get the same driving style
+STYLE = {"lc_model": "mobil-keep-right", "keep_right_time": 5.0}
+HOLDING = {"lc.speed_gain_threshold": 0.2,
+           **{f"{c}.{k}": v for c in ("human", "cav") for k, v in STYLE.items()}}
+
+
+@pytest.mark.parametrize("scenario, incident, policy, model, rules", [
+    ("discretionary", "stopped", MOBILPolicy, "human", {}),
+    ("discretionary", "stopped", NEOPolicy, "neo", {}),
+    ("mandatory", None, NEOPolicy, "neo", {}),
+    ("discretionary", "stopped", MOBILPolicy, "human", HOLDING),
+    ("mandatory", None, NEOPolicy, "neo", HOLDING),
 ])
-def test_scripted_policies_are_the_engine_bit_for_bit(scenario, incident, policy, model):
-    spec = scenarios.build(scenario, incident, model=model, **SHORT)
+def test_scripted_policies_are_the_engine_bit_for_bit(scenario, incident, policy, model,
+                                                       rules):
+    spec = scenarios.build(scenario, incident, model=model, **SHORT, **rules)
     env = LaneChangeEnv(spec=spec, max_agents=400)
-    got = play(env, policy(env), seed=7)
+    got = play(env, policy(env, **(STYLE if rules else {})), seed=7)
     raw = engine.simulate([spec], [7])[0]
     want = metrics.run_metrics(raw, 3)
     assert got["lane_changes_cav"] > 0  # the policy did decide lane changes

@@ -6,8 +6,9 @@ with the same seed a run through the environment is the engine's run of that mod
 for bit (tests/test_gym.py): MOBILPolicy is the ``human`` model (CAVs drive like the
 humans), NEOPolicy the ``neo`` model, their CAV section that of
 settings.drivers.cav_weights (as scenarios.build(model=...) makes it). With
-lc.persistence > 0 the run is the engine's only when the env's CAV model is the policy's
-(the persistence memory is the engine's).
+lc.persistence > 0 or lc.speed_gain_threshold > 0 the run is the engine's only when the
+env's CAV model is the policy's (the persistence memory, wanted direction and accumulated
+gain, is the engine's).
 """
 
 from __future__ import annotations

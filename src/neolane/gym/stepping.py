@@ -172,8 +172,8 @@ def finish_runs(rp, b, out, which, final):
 def model_actions(rp, cw, seeds, b, slots, n_slots, actions):
     """actions[r, k]: the action code the class model of per-class matrices cw[r] (its CAV
     row) decides for the CAV in row k of run r at its next step, on the engine's rule
-    (controller.phase.decisions; no state changed but the persistence memory, which the
-    step itself updates the same way when its CAV model is this one)."""
+    (controller.phase.decisions, on a copy of the persistence memory: the step itself
+    updates that, and its accumulated gain must grow once per step)."""
     for r in prange(seeds.shape[0]):
         s = state_at(b, r)
         p = rp[r]
@@ -188,7 +188,7 @@ def model_actions(rp, cw, seeds, b, slots, n_slots, actions):
         advice = np.full(s.advice.shape[0], math.inf)
         cands = np.empty(s.cands.shape[0], np.int64)
         n = decisions(p, cw[r], s.order, s.cnt, s.x, s.v, s.v0, s.cls, s.route, s.next_lc,
-                      s.controlled, t, s.bc, s.want, cands, advice, s.wish)
+                      s.controlled, t, s.bc, s.want, cands, advice, s.wish.copy())
         for k in range(n_slots[r]):
             d = s.want[slots[r, k]]
             actions[r, k] = 1 if d > 0 else (2 if d < 0 else 0)
