@@ -20,7 +20,7 @@ from neolane.controller.incentive import W_LAMBDA_P, incentive
 from neolane.controller import mobil, models
 from neolane.controller.merging import merge_advice, merging_road, yield_advice
 from neolane.controller.mobil import current_lane_terms
-from neolane.controller.record import N_WEIGHTS
+from neolane.controller.record import N_WEIGHTS, column
 from neolane.controller.registry import MOBIL
 
 TARGET_LANE = 0
@@ -36,6 +36,11 @@ RELGAIN_NORMALIZATION_MIN_SPEED)."""
 GAIN_DECAY = 0.5
 """Per second, the accumulated gain decays by this factor while no direction is wanted
 (LC2013: mySpeedGainProbability *= 0.5 ** dt when the current lane is better)."""
+N_PAPER_WEIGHTS = column("realign") + 1
+"""The leading weight columns the paper's model reads (mobil's and NEO's terms): its
+decisions build only these into the per-vehicle tuple (paper_weights). A longer tuple is
+not free: each further column cost the paper's path 11-14% of its throughput
+(docs/performance.md, section 0e)."""
 REACT_TO_STOPPED = 100.0
 """[m] a change away from a stopped leader this close is strategic: it accumulates no gain
 (LC2013's REACT_TO_STOPPED_DISTANCE)."""
@@ -110,18 +115,18 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
     if override.shape[0] > 0:  # a policy's requests: their own compilation (no cost without)
         return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, models.local_incentive, wish_hold,
-                                requested)
+                                advice, wish, override, models.local_incentive, all_weights,
+                                wish_hold, requested)
     if paper_model(p, weights):
-        # the paper's model: compiled with no model dispatch and no hold
+        # the paper's model: compiled with no model dispatch, no hold and the short tuple
         return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, mobil.local_incentive, no_hold,
-                                no_request)
+                                advice, wish, override, mobil.local_incentive, paper_weights,
+                                no_hold, no_request)
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                             controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                            advice, wish, override, models.local_incentive, wish_hold,
-                            no_request)
+                            advice, wish, override, models.local_incentive, all_weights,
+                            wish_hold, no_request)
 
 
 @njit(cache=True, inline="always")
@@ -132,6 +137,19 @@ def paper_model(p, weights):
     costs about 10% of the engine's throughput, controller.models)."""
     return (weights[HUMAN, models.W_MODEL] == MOBIL and weights[CAV, models.W_MODEL] == MOBIL
             and p.lc_persistence == 0.0 and p.lc_speed_gain_threshold == 0.0)
+
+
+@njit(cache=True, inline="always")
+def paper_weights(weights, c):
+    """Class c's row of the per-class matrix as a tuple of the columns the paper's model
+    reads (N_PAPER_WEIGHTS)."""
+    return to_fixed_tuple(weights[c], N_PAPER_WEIGHTS)
+
+
+@njit(cache=True, inline="always")
+def all_weights(weights, c):
+    """Class c's row of the per-class matrix as a tuple of every column."""
+    return to_fixed_tuple(weights[c], N_WEIGHTS)
 
 
 @njit(cache=True, inline="always")
@@ -201,26 +219,27 @@ def decisions(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled,
     none = np.zeros(0, np.int64)
     if paper_model(p, weights):
         return decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
-                      want, cands, advice, wish, none, mobil.local_incentive, no_hold,
-                      no_request)
+                      want, cands, advice, wish, none, mobil.local_incentive, paper_weights,
+                      no_hold, no_request)
     return decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
-                  want, cands, advice, wish, none, models.local_incentive, wish_hold,
-                  no_request)
+                  want, cands, advice, wish, none, models.local_incentive, all_weights,
+                  wish_hold, no_request)
 
 
 @njit(cache=True, inline="always")
 def decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override,
-                     local_incentive, hold, request):
-    """The phase with given model and request functions (compiled for each pair it is
-    called with)."""
+                     local_incentive, class_weights, hold, request):
+    """The phase with given model, weight-tuple, hold and request functions (compiled for
+    each combination it is called with; class_weights: paper_weights or all_weights)."""
     n_cand = decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
-                    want, cands, advice, wish, override, local_incentive, hold, request)
+                    want, cands, advice, wish, override, local_incentive, class_weights, hold,
+                    request)
     if n_cand == 0:
         return 0
     front_to_back(cands, n_cand, lane, x, out_id)
     return apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand,
-                 out_id, out_from, out_reason, local_incentive)
+                 out_id, out_from, out_reason, local_incentive, class_weights)
 
 
 @njit(cache=True, inline="always")
@@ -249,7 +268,7 @@ def _context(p, bc):
 
 @njit(cache=True, inline="always")
 def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc, want, cands,
-           advice, wish, override, local_incentive, hold, request):
+           advice, wish, override, local_incentive, class_weights, hold, request):
     """Every eligible vehicle's decision on the state at t: want[i] = -1 / +1 for the
     better direction whose safe incentive exceeds the threshold; the deciding ids go to
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
@@ -289,7 +308,7 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
                 continue
             vi = v[i]
             idm_i = (v0[i], T, a, b, delta, s0)  # with the ego's desired speed
-            w = to_fixed_tuple(weights[cls[i]], N_WEIGHTS)
+            w = class_weights(weights, cls[i])
             lead = order[ln, k - 1]
             fol = order[ln, k + 1]
             a_c, d_old = current_lane_terms(xi, vi, x[lead], v[lead], x[fol], v[fol], L,
@@ -344,7 +363,7 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
 
 @njit(cache=True, inline="always")
 def apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand, out_id,
-          out_from, out_reason, local_incentive):
+          out_from, out_reason, local_incentive, class_weights):
     """Apply the decisions cands[:n_cand] (sorted front to back) one by one, each
     re-checked for safety against the lanes as already changed; returns how many were
     applied (written to out_id, out_from, out_reason)."""
@@ -365,7 +384,7 @@ def apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n
         k = first_not_ahead(order, cnt, ln, x, xi)
         while order[ln, k] != i:
             k += 1
-        w = to_fixed_tuple(weights[cls[i]], N_WEIGHTS)
+        w = class_weights(weights, cls[i])
         lead = order[ln, k - 1]
         fol = order[ln, k + 1]
         a_c, d_old = current_lane_terms(xi, v[i], x[lead], v[lead], x[fol], v[fol], L, v0[i],
