@@ -48,7 +48,10 @@ for name, point in cases.items():
     t0 = time.perf_counter()
     raw = engine.simulate(specs, seeds)
     wall = time.perf_counter() - t0
-    out[name] = float(raw[:, STEPS].sum()) / wall  # human + CAV vehicle-steps
+    steps = float(raw[:, STEPS].sum())  # human + CAV vehicle-steps, a drain's included
+    if hasattr(L, "DRAIN_VEH_STEPS"):  # versions before it count none (and have no drain)
+        steps += float(raw[:, L.DRAIN_VEH_STEPS].sum())
+    out[name] = steps / wall
 print(json.dumps(out))
 """
 

@@ -26,9 +26,10 @@ from neolane import layout as L
 
 
 def vehicle_steps(raw: np.ndarray) -> float:
-    """Total vehicle-steps of a batch (incident vehicle excluded)."""
+    """Total vehicle-steps of a batch (incident vehicle excluded, a drain's included)."""
     return float(raw[:, L.HUMAN * L.N_PER_CLASS + L.VEH_STEPS].sum()
-                 + raw[:, L.CAV * L.N_PER_CLASS + L.VEH_STEPS].sum())
+                 + raw[:, L.CAV * L.N_PER_CLASS + L.VEH_STEPS].sum()
+                 + raw[:, L.DRAIN_VEH_STEPS].sum())
 
 
 def batch_rate(spec, batch: int, threads: int, r: int) -> float:

@@ -38,6 +38,7 @@ def _same(eng, ref, tol=1e-6):
         assert np.allclose(eng.metrics[cols], ref.metrics[cols], rtol=1e-9), k
     assert eng.metrics[L.T_END] == ref.metrics[L.T_END]
     assert eng.metrics[L.T_DRAIN] == ref.metrics[L.T_DRAIN]
+    assert eng.metrics[L.DRAIN_VEH_STEPS] == ref.metrics[L.DRAIN_VEH_STEPS]
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -98,6 +99,15 @@ def test_drain_resolves_every_routed_vehicle_and_keeps_the_other_metrics():
             == m_drain["routed_all"] == m_base["routed_all"])
     for key in ("avg_speed_all", "entered_all", "lane_changes_all", "veh_km_all"):
         assert m_drain[key] == m_base[key], key  # the run's own metrics do not change
+    # the drain's work is counted apart: one vehicle-step per vehicle on the road at the
+    # start of each step after the end (the recorded states from t_end to the last step's
+    # start, the incident vehicle left out)
+    rec = engine.simulate_recorded(drained, 4, record_every=1)
+    t_end, t_last = rec.metrics[L.T_END], rec.metrics[L.T_END] + rec.metrics[L.T_DRAIN]
+    t = rec.fcd["time"]
+    moved = (t > t_end - 1e-9) & (t < t_last - 1e-9) & (rec.fcd["class"] != L.INCIDENT)
+    assert raw[1, L.DRAIN_VEH_STEPS] == moved.sum() > 0
+    assert raw[0, L.DRAIN_VEH_STEPS] == 0.0
 
 
 def test_insert_hold_stops_changes_right_after_insertion():

@@ -15,11 +15,13 @@ from neolane.codes import (  # noqa: F401  (re-exported for the simulators)
  TT_P50, TT_P90) = range(18)
 N_PER_CLASS = 18
 # run-level columns after the two counted classes (humans, CAVs); TT_P50_ALL, TT_P90_ALL:
-# the travel-time quantiles of both classes' trips together [s]
+# the travel-time quantiles of both classes' trips together [s]; DRAIN_VEH_STEPS: the
+# vehicle-steps simulated during a drain (both classes), which VEH_STEPS, an accumulator at
+# the end, leaves out: the work the benchmarks count, in no metric
 _BASE = 2 * N_PER_CLASS
 (T_END, RELEASED, WAITING, GUARD, REDUCED_INSERT, INCIDENT_EXIT, T_DRAIN, TT_P50_ALL,
- TT_P90_ALL) = range(_BASE, _BASE + 9)
-N_METRICS = _BASE + 9
+ TT_P90_ALL, DRAIN_VEH_STEPS) = range(_BASE, _BASE + 10)
+N_METRICS = _BASE + 10
 
 SLOW_SPEED = 2.0
 """SLOW_TIME accumulates dt for every vehicle-step ending below this speed [m/s]."""

@@ -34,7 +34,7 @@ from neolane.arrivals import schedule
 from neolane.engine import Recording
 from neolane.layout import (
     CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DISTANCE,
-    EARLY_CHANGES,
+    DRAIN_VEH_STEPS, EARLY_CHANGES,
     EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILED, FAILURES, FCD_COLUMNS, GUARD,
     HUMAN, INCIDENT, INCIDENT_EXIT, LANE_CHANGES, LC_COLUMNS, MAIN, N_METRICS, N_PER_CLASS,
     RAMP, REASON_DOWNSTREAM, REASON_MANDATORY, REASON_SPEED, REDUCED_INSERT, RELEASED,
@@ -66,8 +66,8 @@ class Vehicle:
     [s]; wish, wish_since, wish_gain: the direction wanted at the last decisions, since when
     [s] and its accumulated relative gain [s] (:func:`hold`); entered: its insertion time
     [s]; v0: its desired speed [m/s] (the incident vehicle's: idm.v0, its own speed is
-    spec.incident.speed); cls: HUMAN / CAV / INCIDENT; route: MAIN / RAMP / FAILED. Compared by identity (eq=False), so list look-ups
-    find this very vehicle."""
+    spec.incident.speed); cls: HUMAN / CAV / INCIDENT; route: MAIN / RAMP / FAILED.
+    Compared by identity (eq=False), so list look-ups find this very vehicle."""
 
     vid: int
     cls: int
@@ -850,6 +850,8 @@ class _Run:
                 for column in (EXITED_RAMP, FAILURES):
                     m[c * N_PER_CLASS + column] += self.drain_metrics[c * N_PER_CLASS + column]
             m[T_DRAIN] = t_last - t_end
+            m[DRAIN_VEH_STEPS] = sum(self.drain_metrics[c * N_PER_CLASS + VEH_STEPS]
+                                     for c in (HUMAN, CAV))
         m[T_END] = t_end
         m[RELEASED] = self.released
         m[WAITING] = sum(len(q) for q in self.queues)

@@ -54,7 +54,7 @@ from neolane.layout import (
     EARLY_CHANGES, EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES, GUARD, HUMAN,
     INCIDENT_EXIT, LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED, REVERSAL_WINDOW, REVERSED,
     REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM, T_DRAIN, T_END, TRIP_QUANTILES,
-    TRIPS, TT_P50, TT_P50_ALL, TT_P90, TT_P90_ALL, TT_SUM, VEH_STEPS, WAITING,
+    TRIPS, TT_P50, TT_P50_ALL, TT_P90, TT_P90_ALL, TT_SUM, VEH_STEPS, WAITING, DRAIN_VEH_STEPS,
 )
 from neolane.rng import STREAM_ACCEL, normal_at, stream_key
 from neolane.settings.spec import INCIDENT_KINDS
@@ -464,11 +464,14 @@ def finish_run(p, s, out):
     t_end = s.clock[CLOCK_T_END]
     at_end = s.at_end
     if s.ctr[CTR_DRAINING] != 0:  # the routed vehicles' outcomes after the end count, only
+        drain_steps = 0.0
         for c in (HUMAN, CAV):
             for col in (EXITED_RAMP, FAILURES):
                 at_end[c * N_PER_CLASS + col] = out[c * N_PER_CLASS + col]
+            drain_steps += out[c * N_PER_CLASS + VEH_STEPS] - at_end[c * N_PER_CLASS + VEH_STEPS]
         out[:] = at_end
         out[T_DRAIN] = s.clock[CLOCK_T_LAST] - t_end
+        out[DRAIN_VEH_STEPS] = drain_steps
 
     waiting = 0
     for ln in range(p.road_n_lanes):
