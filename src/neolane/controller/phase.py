@@ -104,9 +104,9 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
     the incentive, on the lanes as they were when the change was applied); want and cands
     are scratch arrays (size >= number of ids, want all zero). advice [m/s2] (by id):
     the decisions' acceleration caps (merging, yielding: controller.merging) are lowered in
-    place; the longitudinal update applies and resets them. wish [ids, 2]: each vehicle's
+    place; the longitudinal update applies and resets them. wish [ids, 3]: each vehicle's
     wanted direction, since when [s] and its accumulated relative gain [s] (lc.persistence,
-    keep_right_time, speed_gain_threshold: wish_hold), updated in place.
+    keep_right_time, lc.speed_gain_threshold: wish_hold), updated in place.
     override (by id, or length 0: none): a policy's requested direction (-1 right, 0 keep,
     +1 left; OVERRIDE_FREE: the model's) replacing the decision of an eligible vehicle,
     made only when safe by the same criterion and re-checked like every decision
