@@ -24,6 +24,7 @@ import time
 import numba
 import numpy as np
 
+from benchmarks.engine_throughput import vehicle_steps
 from neolane import engine, layout as L, scenarios
 from neolane.gym import LaneChangeVectorEnv
 from neolane.gym.observation import READY
@@ -63,8 +64,7 @@ def engine_rate(batch: int) -> float:
     t0 = time.perf_counter()
     raw = engine.simulate([spec] * batch, list(range(batch)))  # 1200 s runs
     wall = time.perf_counter() - t0
-    cols = [L.HUMAN * L.N_PER_CLASS + L.VEH_STEPS, L.CAV * L.N_PER_CLASS + L.VEH_STEPS]
-    return float(raw[:, cols].sum()) / wall
+    return vehicle_steps(raw) / wall
 
 
 def highway_rate(steps: int) -> dict | None:

@@ -18,9 +18,9 @@ INCIDENT_KINDS = ("none", "stopped", "slow")
 DOWNSTREAM_SCOPES = ("all", "incident-lane", "leaving")
 """Scopes of the downstream term; their index is the compiled code."""
 NOISE_SCALINGS = ("sqrt-dt", "per-step")
+"""Scalings of the acceleration noise with the step; their index is the compiled code."""
 V0_TRUNCATION = 2.0
 """Desired-speed factors are redrawn beyond this many standard deviations (idm.v0_spread)."""
-"""Scalings of the acceleration noise with the step; their index is the compiled code."""
 
 
 @dataclass(frozen=True)
