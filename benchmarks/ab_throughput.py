@@ -68,9 +68,13 @@ print(json.dumps(out))
 """
 
 
+PAIRED_REPEATS = 3
+"""Timings per case in each child of a pair (--paired); the best counts."""
+
+
 def measure(src: Path, extra: dict) -> dict:
     """{case: vehicle-steps/s} of one child process on the package under ``src``."""
-    proc = subprocess.run(child(src, extra, 1), env=child_env(src), capture_output=True,
+    proc = subprocess.run(child(extra, 1), env=child_env(src), capture_output=True,
                           text=True, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -79,7 +83,7 @@ def measure_pair(a: tuple[Path, dict], b: tuple[Path, dict], cpus: tuple[int, in
                  ) -> tuple[dict, dict]:
     """({case: vehicle-steps/s} of a, of b): two children at the same time, a pinned to
     cpus[0] and b to cpus[1], each the best of PAIRED_REPEATS timings per case."""
-    procs = [subprocess.Popen(child(src, extra, PAIRED_REPEATS), env=child_env(src),
+    procs = [subprocess.Popen(child(extra, PAIRED_REPEATS), env=child_env(src),
                               stdout=subprocess.PIPE, text=True,
                               preexec_fn=lambda cpu=cpu: os.sched_setaffinity(0, {cpu}))
              for (src, extra), cpu in zip((a, b), cpus)]
@@ -90,11 +94,7 @@ def measure_pair(a: tuple[Path, dict], b: tuple[Path, dict], cpus: tuple[int, in
     return tuple(json.loads(out.strip().splitlines()[-1]) for out in outs)
 
 
-PAIRED_REPEATS = 3
-"""Timings per case in each child of a pair (--paired); the best counts."""
-
-
-def child(src: Path, extra: dict, repeats: int) -> list[str]:
+def child(extra: dict, repeats: int) -> list[str]:
     """The command line of a measuring child."""
     return [sys.executable, "-c", CHILD, json.dumps(CASES), json.dumps(extra), str(repeats)]
 
@@ -118,15 +118,15 @@ def alternating(versions: list, rounds: int) -> tuple[dict, dict]:
 
 
 def paired(versions: list, rounds: int) -> tuple[dict, dict]:
-    """(best rate, median ratio to the baseline measured side by side), as alternating:
-    every other version runs against the baseline on the two first cores, both ways
-    round, every round."""
+    """(best rate, median ratio to the baseline measured side by side; the baseline has
+    no ratio), as alternating: every other version runs against the baseline on the two
+    first cores, both ways round, every round."""
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
         raise SystemExit("ab_throughput: --paired needs two cores (this process may use "
                          f"{len(cpus)})")
     best = {name: {} for name, _, _ in versions}
-    ratios = {name: {} for name, _, _ in versions}
+    ratios = {name: {} for name, _, _ in versions[1:]}
     base_name, base_src, base_ex = versions[0]
     for _ in range(rounds):
         for version, src, ex in versions[1:]:
@@ -136,10 +136,8 @@ def paired(versions: list, rounds: int) -> tuple[dict, dict]:
                     best[base_name][case] = max(best[base_name].get(case, 0.0), ra[case])
                     best[version][case] = max(best[version].get(case, 0.0), rb[case])
                     ratios[version].setdefault(case, []).append(rb[case] / ra[case])
-    medians = {name: {c: statistics.median(r) for c, r in by_case.items()}
-               for name, by_case in ratios.items()}
-    medians[base_name] = {c: 1.0 for c in best[base_name]}
-    return best, medians
+    return best, {name: {c: statistics.median(r) for c, r in by_case.items()}
+                  for name, by_case in ratios.items()}
 
 
 def main() -> None:
