@@ -41,6 +41,10 @@ N_PAPER_WEIGHTS = column("realign") + 1
 decisions build only these into the per-vehicle tuple (paper_weights). A longer tuple is
 not free: each further column cost the paper's path 11-14% of its throughput
 (docs/performance.md, section 0e)."""
+IDM_DELTA = 4.0
+"""IDM's usual exponent (the paper's): runs with it get decisions compiled with it as a
+constant, so that its power is two multiplications and no pow call is left in the loop (a
+call there, even never taken, cost 4% of the throughput: docs/performance.md, section 0g)."""
 REACT_TO_STOPPED = 100.0
 """[m] a change away from a stopped leader this close is strategic: it accumulates no gain
 (LC2013's REACT_TO_STOPPED_DISTANCE)."""
@@ -116,17 +120,22 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
         return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
                                 advice, wish, override, models.local_incentive, all_weights,
-                                wish_hold, requested)
+                                wish_hold, requested, p.idm_delta)
+    if p.idm_delta != IDM_DELTA:  # any other exponent: the general path, with pow
+        return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                                controlled, t, bc, want, cands, out_id, out_from, out_reason,
+                                advice, wish, override, models.local_incentive, all_weights,
+                                wish_hold, no_request, p.idm_delta)
     if paper_model(p, weights):
         # the paper's model: compiled with no model dispatch, no hold and the short tuple
         return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
                                 advice, wish, override, mobil.local_incentive, paper_weights,
-                                no_hold, no_request)
+                                no_hold, no_request, IDM_DELTA)
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                             controlled, t, bc, want, cands, out_id, out_from, out_reason,
                             advice, wish, override, models.local_incentive, all_weights,
-                            wish_hold, no_request)
+                            wish_hold, no_request, IDM_DELTA)
 
 
 @njit(cache=True, inline="always")
@@ -220,37 +229,39 @@ def decisions(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled,
     if paper_model(p, weights):
         return decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
                       want, cands, advice, wish, none, mobil.local_incentive, paper_weights,
-                      no_hold, no_request)
+                      no_hold, no_request, p.idm_delta)
     return decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
                   want, cands, advice, wish, none, models.local_incentive, all_weights,
-                  wish_hold, no_request)
+                  wish_hold, no_request, p.idm_delta)
 
 
 @njit(cache=True, inline="always")
 def decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override,
-                     local_incentive, class_weights, hold, request):
+                     local_incentive, class_weights, hold, request, delta):
     """The phase with given model, weight-tuple, hold and request functions (compiled for
-    each combination it is called with; class_weights: paper_weights or all_weights)."""
+    each combination it is called with; class_weights: paper_weights or all_weights) and
+    IDM exponent delta (the run's; lane_change_phase passes the constant IDM_DELTA where
+    it is that, so that the compiled IDM evaluations need no pow)."""
     n_cand = decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
                     want, cands, advice, wish, override, local_incentive, class_weights, hold,
-                    request)
+                    request, delta)
     if n_cand == 0:
         return 0
     front_to_back(cands, n_cand, lane, x, out_id)
     return apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand,
-                 out_id, out_from, out_reason, local_incentive, class_weights)
+                 out_id, out_from, out_reason, local_incentive, class_weights, delta)
 
 
 @njit(cache=True, inline="always")
-def _context(p, bc):
+def _context(p, bc, delta):
     """The step's constants of every incentive call: (idm, road, broadcast head, threshold,
-    failure position)."""
+    failure position); delta: IDM's exponent (decide_and_apply)."""
     nl = p.road_n_lanes
     L = p.idm_length
     # parameters as locals: loop-invariant for the compiler (so is IDM's sqrt(a b)),
     # which it cannot assume of fields re-read from the record after array stores
-    v0, T, a, b, delta, s0 = p.idm_v0, p.idm_T, p.idm_a, p.idm_b, p.idm_delta, p.idm_s0
+    v0, T, a, b, s0 = p.idm_v0, p.idm_T, p.idm_a, p.idm_b, p.idm_s0
     fail_pos = p.road_ramp_pos - p.road_fail_offset
     threshold = p.lc_threshold
     idm = (v0, T, a, b, delta, s0)
@@ -268,7 +279,7 @@ def _context(p, bc):
 
 @njit(cache=True, inline="always")
 def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc, want, cands,
-           advice, wish, override, local_incentive, class_weights, hold, request):
+           advice, wish, override, local_incentive, class_weights, hold, request, delta):
     """Every eligible vehicle's decision on the state at t: want[i] = -1 / +1 for the
     better direction whose safe incentive exceeds the threshold; the deciding ids go to
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
@@ -280,7 +291,7 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
     decision, persistence and dwell aside (lane_change_phase), or OVERRIDE_FREE."""
     nl = p.road_n_lanes
     L = p.idm_length
-    idm, road, head, threshold, fail_pos = _context(p, bc)
+    idm, road, head, threshold, fail_pos = _context(p, bc, delta)
     _, T, a, b, delta, s0 = idm
     valid, x_head, x_tail, v_inc, v_adj = head
     # the options' parameters as locals, read once (see _context)
@@ -320,23 +331,18 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
             best_dir = 0
             req = request(override, i)
             req_safe = False
-            for d in (-1, 1):
-                tl = ln + d
-                if tl < 0 or tl >= nl:
-                    continue
-                pt = pr if d < 0 else pl
-                lead2 = order[tl, pt - 1]
-                fol2 = order[tl, pt]
-                bcs = (valid, x_head, x_tail, bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl], v_inc,
-                       v_adj)
-                g, safe, _ = incentive(xi, vi, ln, tl, a_c, d_old, v[lead], x[lead2],
-                                       v[lead2], x[fol2], v[fol2], v0[fol2], routed, w, bcs,
-                                       road_i, idm_i, local_incentive)
-                if safe and g > best:
-                    best = g
-                    best_dir = d
-                if d == req:
-                    req_safe = safe
+            # both directions written out: each compiles with its own constant direction
+            # (as a loop over (-1, 1) it compiled 9-12% slower: docs/performance.md, 0g)
+            if ln > 0:
+                best, best_dir, req_safe = toward(-1, pr, best, best_dir, req, req_safe, order,
+                                                  x, v, v0, bc, head, xi, vi, ln, a_c, d_old,
+                                                  lead, routed, w, road_i, idm_i,
+                                                  local_incentive)
+            if ln < nl - 1:
+                best, best_dir, req_safe = toward(1, pl, best, best_dir, req, req_safe, order,
+                                                  x, v, v0, bc, head, xi, vi, ln, a_c, d_old,
+                                                  lead, routed, w, road_i, idm_i,
+                                                  local_incentive)
             # strategic (LC2013): towards the ramp, or away from a stopped leader close ahead
             # (the distance first: the front sentinel at +inf has no class)
             strategic = ((routed and best_dir < 0) or (x[lead] - xi < REACT_TO_STOPPED
@@ -362,13 +368,35 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
 
 
 @njit(cache=True, inline="always")
+def toward(d, pt, best, best_dir, req, req_safe, order, x, v, v0, bc, head, xi, vi, ln, a_c,
+           d_old, lead, routed, w, road_i, idm_i, local_incentive):
+    """Vehicle i's change to lane ln + d (pt: the index in that lane's order of the first
+    vehicle at or behind xi [m]) weighed against the best direction so far: returns the
+    updated (best incentive [m/s2], best direction, whether the requested direction req
+    is safe). The other arguments are decide's."""
+    valid, x_head, x_tail, v_inc, v_adj = head
+    tl = ln + d
+    lead2 = order[tl, pt - 1]
+    fol2 = order[tl, pt]
+    bcs = (valid, x_head, x_tail, bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl], v_inc, v_adj)
+    g, safe, _ = incentive(xi, vi, ln, tl, a_c, d_old, v[lead], x[lead2], v[lead2], x[fol2],
+                           v[fol2], v0[fol2], routed, w, bcs, road_i, idm_i, local_incentive)
+    if safe and g > best:
+        best = g
+        best_dir = d
+    if d == req:
+        req_safe = safe
+    return best, best_dir, req_safe
+
+
+@njit(cache=True, inline="always")
 def apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand, out_id,
-          out_from, out_reason, local_incentive, class_weights):
+          out_from, out_reason, local_incentive, class_weights, delta):
     """Apply the decisions cands[:n_cand] (sorted front to back) one by one, each
     re-checked for safety against the lanes as already changed; returns how many were
     applied (written to out_id, out_from, out_reason)."""
     L = p.idm_length
-    idm, road, head, _, fail_pos = _context(p, bc)
+    idm, road, head, _, fail_pos = _context(p, bc, delta)
     _, T, a, b, delta, s0 = idm
     valid, x_head, x_tail, v_inc, v_adj = head
     n_out = 0
