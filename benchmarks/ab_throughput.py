@@ -1,7 +1,7 @@
 """A/B throughput of the engine at two code versions, measured in the same run.
 
     python -m benchmarks.ab_throughput --baseline REV [--rounds 5] [--set preset=realistic]
-                                       [--paired]
+                                       [--interleaved]
 
 The baseline revision is checked out into a temporary git worktree; each round runs one
 child process per version, alternately (so a slow phase of the machine hits both), on one
@@ -10,12 +10,15 @@ thread: a batch of 16 paper runs (1200 s) of each case, timed after a warm-up. W
 preset) in the same rounds. Prints the best vehicle-steps/s per case and version and the
 ratios to the baseline.
 
-With ``--paired`` (two cores or more) the baseline and each other version run at the same
-time instead, one child per core, pinned, with the cores swapped every round; each child
-times every case three times and keeps its best. The ratios are then the medians of the
-ratios measured side by side: a slow phase of the machine hits both children of a pair,
-which on this project's VM makes them repeatable to about 2% where alternating rounds
-can differ by 10% from one run to the next (docs/performance.md, section 0f).
+With ``--interleaved`` every version instead has one child for the whole run, all pinned to
+the same core, which times one batch at a time on request: for each case, each other
+version's batch is timed next to the baseline's, in the order baseline-other in even
+rounds and other-baseline in odd ones. The ratios are then the medians of these adjacent
+pairs' ratios, a second apart, so that a slow phase of the machine (which on this
+project's VM lasts a minute or so) hits both timings of a pair. Two identical trees
+measured this way gave medians of 0.994-0.996, where alternating rounds can differ by
+10% from one run to the next and pairs run at the same time on two cores spread from 0.6
+to 2.5 when the cores slowed down independently (docs/performance.md, section 0g).
 """
 
 from __future__ import annotations
@@ -49,54 +52,64 @@ except ImportError:  # versions before the controller layer
 STEPS = [L.HUMAN * L.N_PER_CLASS + L.VEH_STEPS, L.CAV * L.N_PER_CLASS + L.VEH_STEPS]
 cases = json.loads(sys.argv[1])
 extra = json.loads(sys.argv[2])
-repeats = int(sys.argv[3]) if len(sys.argv) > 3 else 1
-out = {}
+batches = {}
 for name, point in cases.items():
     runs = [make_run({**point, **extra}, s) for s in range(16)]
-    specs, seeds = [r.spec for r in runs], [r.seed for r in runs]
-    engine.simulate(specs[:1], seeds[:1])  # compile or load the cache
-    wall = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        raw = engine.simulate(specs, seeds)
-        wall = min(wall, time.perf_counter() - t0)
+    batches[name] = [r.spec for r in runs], [r.seed for r in runs]
+    engine.simulate(batches[name][0][:1], batches[name][1][:1])  # compile or load the cache
+
+def rate(name):
+    specs, seeds = batches[name]
+    t0 = time.perf_counter()
+    raw = engine.simulate(specs, seeds)
+    wall = time.perf_counter() - t0
     steps = float(raw[:, STEPS].sum())  # human + CAV vehicle-steps, a drain's included
     if hasattr(L, "DRAIN_VEH_STEPS"):  # versions before it count none (and have no drain)
         steps += float(raw[:, L.DRAIN_VEH_STEPS].sum())
-    out[name] = steps / wall
-print(json.dumps(out))
+    return steps / wall
+
+if len(sys.argv) > 3:  # serve: one case name per line in, its rate out
+    print("ready", flush=True)
+    for line in sys.stdin:
+        print(json.dumps(rate(line.strip())), flush=True)
+else:
+    print(json.dumps({name: rate(name) for name in cases}))
 """
-
-
-PAIRED_REPEATS = 3
-"""Timings per case in each child of a pair (--paired); the best counts."""
 
 
 def measure(src: Path, extra: dict) -> dict:
     """{case: vehicle-steps/s} of one child process on the package under ``src``."""
-    proc = subprocess.run(child(extra, 1), env=child_env(src), capture_output=True,
-                          text=True, check=True)
+    proc = subprocess.run(child(extra), env=child_env(src), capture_output=True, text=True,
+                          check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def measure_pair(a: tuple[Path, dict], b: tuple[Path, dict], cpus: tuple[int, int]
-                 ) -> tuple[dict, dict]:
-    """({case: vehicle-steps/s} of a, of b): two children at the same time, a pinned to
-    cpus[0] and b to cpus[1], each the best of PAIRED_REPEATS timings per case."""
-    procs = [subprocess.Popen(child(extra, PAIRED_REPEATS), env=child_env(src),
-                              stdout=subprocess.PIPE, text=True,
-                              preexec_fn=lambda cpu=cpu: os.sched_setaffinity(0, {cpu}))
-             for (src, extra), cpu in zip((a, b), cpus)]
-    outs = [proc.communicate()[0] for proc in procs]
-    for proc in procs:
-        if proc.returncode:
-            raise subprocess.CalledProcessError(proc.returncode, proc.args)
-    return tuple(json.loads(out.strip().splitlines()[-1]) for out in outs)
+class Server:
+    """A child that stays up and times one batch of a case whenever asked (--interleaved),
+    pinned to one core."""
+
+    def __init__(self, src: Path, extra: dict, cpu: int):
+        self.proc = subprocess.Popen(child(extra, serve=True), env=child_env(src),
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                     preexec_fn=lambda: os.sched_setaffinity(0, {cpu}))
+        if self.proc.stdout.readline().strip() != "ready":
+            raise subprocess.CalledProcessError(self.proc.wait(), self.proc.args)
+
+    def rate(self, case: str) -> float:
+        """Vehicle-steps/s of one batch of the case."""
+        self.proc.stdin.write(case + "\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
 
 
-def child(extra: dict, repeats: int) -> list[str]:
-    """The command line of a measuring child."""
-    return [sys.executable, "-c", CHILD, json.dumps(CASES), json.dumps(extra), str(repeats)]
+def child(extra: dict, serve: bool = False) -> list[str]:
+    """The command line of a measuring child (serve: a Server's)."""
+    return [sys.executable, "-c", CHILD, json.dumps(CASES), json.dumps(extra)] + (
+        ["serve"] if serve else [])
 
 
 def child_env(src: Path) -> dict:
@@ -117,25 +130,27 @@ def alternating(versions: list, rounds: int) -> tuple[dict, dict]:
                   for name, rates in best.items()}
 
 
-def paired(versions: list, rounds: int) -> tuple[dict, dict]:
-    """(best rate, median ratio to the baseline measured side by side; the baseline has
-    no ratio), as alternating: every other version runs against the baseline on the two
-    first cores, both ways round, every round."""
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        raise SystemExit("ab_throughput: --paired needs two cores (this process may use "
-                         f"{len(cpus)})")
-    best = {name: {} for name, _, _ in versions}
-    ratios = {name: {} for name, _, _ in versions[1:]}
-    base_name, base_src, base_ex = versions[0]
-    for _ in range(rounds):
-        for version, src, ex in versions[1:]:
-            for pair in ((cpus[0], cpus[1]), (cpus[1], cpus[0])):
-                ra, rb = measure_pair((base_src, base_ex), (src, ex), pair)
-                for case in ra:
-                    best[base_name][case] = max(best[base_name].get(case, 0.0), ra[case])
-                    best[version][case] = max(best[version].get(case, 0.0), rb[case])
-                    ratios[version].setdefault(case, []).append(rb[case] / ra[case])
+def interleaved(versions: list, rounds: int) -> tuple[dict, dict]:
+    """(best rate, median ratio to the baseline of adjacent timings; the baseline has no
+    ratio), as alternating: one Server per version on the first core of this process,
+    every other version's batch timed next to the baseline's, rounds times per case."""
+    cpu = min(os.sched_getaffinity(0))
+    servers = {name: Server(src, ex, cpu) for name, src, ex in versions}
+    base_name = versions[0][0]
+    best = {name: {} for name in servers}
+    ratios = {name: {} for name in list(servers)[1:]}
+    try:
+        for k in range(rounds):
+            for case in CASES:
+                for name in ratios:
+                    rates = {n: servers[n].rate(case)
+                             for n in ((base_name, name) if k % 2 == 0 else (name, base_name))}
+                    for n, r in rates.items():
+                        best[n][case] = max(best[n].get(case, 0.0), r)
+                    ratios[name].setdefault(case, []).append(rates[name] / rates[base_name])
+    finally:
+        for server in servers.values():
+            server.close()
     return best, {name: {c: statistics.median(r) for c, r in by_case.items()}
                   for name, by_case in ratios.items()}
 
@@ -146,8 +161,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a sweep setting for the current version only (e.g. a preset's)")
-    parser.add_argument("--paired", action="store_true",
-                        help="run each version side by side with the baseline, one per core")
+    parser.add_argument("--interleaved", action="store_true",
+                        help="time each version's batches next to the baseline's, one core")
     args = parser.parse_args()
     extra = {}
     for text in args.set:
@@ -162,13 +177,14 @@ def main() -> None:
             versions = [("baseline", tree / "src", {}), ("current", ROOT / "src", {})]
             if extra:
                 versions.append(("current " + " ".join(args.set), ROOT / "src", extra))
-            best, ratio = (paired if args.paired else alternating)(versions, args.rounds)
+            best, ratio = (interleaved if args.interleaved else alternating)(versions,
+                                                                             args.rounds)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
                            check=False, capture_output=True)
-    protocol = (f"each version side by side with the baseline on two pinned cores, both ways "
-                f"round, {args.rounds} rounds; best of {PAIRED_REPEATS} timings per child; "
-                "ratio: median of the paired ratios" if args.paired else
+    protocol = (f"one child per version on one core, each batch timed next to the "
+                f"baseline's, {args.rounds} rounds; best batch; ratio: median of the "
+                "adjacent pairs' ratios" if args.interleaved else
                 f"best of {args.rounds} alternating rounds; ratio: of the bests")
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus; "
           f"one thread per child, batches of 16 runs of 1200 s, {protocol}")

@@ -116,15 +116,34 @@ def stream_key(seed, stream, i):
     return _mix(_mix(np.uint64(seed) * _U_GAMMA + np.uint64(stream)) + np.uint64(i) * _U_GAMMA)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _box(h):
+    """(layer, x, sign) of the ziggurat's try with hash h (uint64)."""
+    layer = np.int64(h & _LAYER_BITS)
+    x = np.float64(h >> _S11) * _TWO_POW_M53 * ZIG_X[layer]
+    sign = -1.0 if (h >> _S8) & _ONE else 1.0
+    return layer, x, sign
+
+
+@njit(cache=True, inline="always")
 def normal_at(key, k):
     """Draw k of the stream with this key, standard normal (compiled; equal to
-    :func:`normal_at_py`)."""
+    :func:`normal_at_py`). Its first try, accepted about 99% of the time, is inlined into
+    the caller; the rest is a call (_draw_from), so that the caller's loop holds no libm
+    call (inlined whole, or called for every draw, it cost the engine 4-6% of its
+    throughput: docs/performance.md, section 0g)."""
     h = _mix(key + (np.uint64(k) + _ONE) * _U_GAMMA)
+    layer, x, sign = _box(h)
+    if x < ZIG_X[layer + 1]:
+        return sign * x
+    return _draw_from(h)
+
+
+@njit(cache=True)
+def _draw_from(h):
+    """normal_at's draw from its try with hash h on (that try included)."""
     while True:
-        layer = np.int64(h & _LAYER_BITS)
-        x = np.float64(h >> _S11) * _TWO_POW_M53 * ZIG_X[layer]
-        sign = -1.0 if (h >> _S8) & _ONE else 1.0
+        layer, x, sign = _box(h)
         if x < ZIG_X[layer + 1]:
             return sign * x
         h = _mix(h + _U_GAMMA)
