@@ -128,10 +128,9 @@ def _box(h):
 @njit(cache=True, inline="always")
 def normal_at(key, k):
     """Draw k of the stream with this key, standard normal (compiled; equal to
-    :func:`normal_at_py`). Its first try, accepted about 99% of the time, is inlined into
-    the caller; the rest is a call (_draw_from), so that the caller's loop holds no libm
-    call (inlined whole, or called for every draw, it cost the engine 4-6% of its
-    throughput: docs/performance.md, section 0g)."""
+    :func:`normal_at_py`). Its first try, accepted for 98.6% of the draws, is inlined into
+    the caller; the rest is a call (_draw_from). Called for every draw, it cost the
+    engine's move loop 3-6% of its throughput (docs/performance.md, section 0g)."""
     h = _mix(key + (np.uint64(k) + _ONE) * _U_GAMMA)
     layer, x, sign = _box(h)
     if x < ZIG_X[layer + 1]:
