@@ -116,16 +116,15 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
     made only when safe by the same criterion and re-checked like every decision
     (neolane.gym).
     """
+    if override.shape[0] == 0 and p.idm_delta != IDM_DELTA:
+        # another exponent: the policy path's compilation (with pow), every vehicle left to
+        # its model (one compilation fewer; each costs about 40 s on the first run)
+        override = np.full(x.shape[0], OVERRIDE_FREE, np.int64)
     if override.shape[0] > 0:  # a policy's requests: their own compilation (no cost without)
         return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
                                 advice, wish, override, models.local_incentive, all_weights,
                                 wish_hold, requested, p.idm_delta)
-    if p.idm_delta != IDM_DELTA:  # any other exponent: the general path, with pow
-        return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
-                                controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, models.local_incentive, all_weights,
-                                wish_hold, no_request, p.idm_delta)
     if paper_model(p, weights):
         # the paper's model: compiled with no model dispatch, no hold and the short tuple
         return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
