@@ -116,11 +116,10 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
     made only when safe by the same criterion and re-checked like every decision
     (neolane.gym).
     """
-    if override.shape[0] == 0 and p.idm_delta != IDM_DELTA:
-        # another exponent: the policy path's compilation (with pow), every vehicle left to
-        # its model (one compilation fewer; each costs about 40 s on the first run)
-        override = np.full(x.shape[0], OVERRIDE_FREE, np.int64)
-    if override.shape[0] > 0:  # a policy's requests: their own compilation (no cost without)
+    if override.shape[0] > 0 or p.idm_delta != IDM_DELTA:
+        # a policy's requests (their own compilation: no cost without), or another IDM
+        # exponent (the same compilation, with pow and no requests: one compilation fewer,
+        # each costs about 40 s on the first run)
         return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                                 controlled, t, bc, want, cands, out_id, out_from, out_reason,
                                 advice, wish, override, models.local_incentive, all_weights,
@@ -215,8 +214,9 @@ def no_request(override, i):
 
 @njit(cache=True, inline="always")
 def requested(override, i):
-    """The policy's request for vehicle i (lane_change_phase's override)."""
-    return override[i]
+    """The policy's request for vehicle i (lane_change_phase's override; none when it is
+    empty)."""
+    return override[i] if override.shape[0] > 0 else OVERRIDE_FREE
 
 
 @njit(cache=True)
@@ -369,10 +369,10 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
 @njit(cache=True, inline="always")
 def toward(d, pt, best, best_dir, req, req_safe, order, x, v, v0, bc, head, xi, vi, ln, a_c,
            d_old, lead, routed, w, road_i, idm_i, local_incentive):
-    """Vehicle i's change to lane ln + d (pt: the index in that lane's order of the first
-    vehicle at or behind xi [m]) weighed against the best direction so far: returns the
-    updated (best incentive [m/s2], best direction, whether the requested direction req
-    is safe). The other arguments are decide's."""
+    """The ego's (at xi [m], speed vi [m/s], in lane ln) change to lane ln + d (pt: the
+    index in that lane's order of the first vehicle at or behind xi) weighed against the
+    best direction so far: returns the updated (best incentive [m/s2], best direction,
+    whether the requested direction req is safe). The other arguments are decide's."""
     valid, x_head, x_tail, v_inc, v_adj = head
     tl = ln + d
     lead2 = order[tl, pt - 1]
