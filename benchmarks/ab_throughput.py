@@ -44,7 +44,7 @@ CASES = {
 CHILD = """
 import json, sys, time
 from neolane import engine
-from neolane.experiments.grid import make_run
+from neolane.runs.grid import make_run
 try:
     from neolane import layout as L
 except ImportError:  # versions before the controller layer

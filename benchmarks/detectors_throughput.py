@@ -22,7 +22,7 @@ from neolane.controller.record import pack_run, pack_weights
 from neolane.detectors import setup
 from neolane.engine import detector_arrays
 from neolane.engine.kernel import simulate_run
-from neolane.experiments.grid import make_run
+from neolane.runs.grid import make_run
 
 CASES = {
     "stopped, NEO 20%": {"scenario": "discretionary", "incident": "stopped", "model": "neo",

@@ -12,7 +12,7 @@ import dataclasses
 
 from neolane import engine, scenarios
 from neolane.settings.drivers import cav_weights
-from neolane.experiments.paper import INFLOWS
+from neolane.paper.experiments import INFLOWS
 from neolane.metrics import run_metrics
 
 CASES = {

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from neolane.cli import main
-from neolane.experiments import paper
-from neolane.experiments.executor import execute
-from neolane.experiments.grid import expand, load_sweep, make_run, unique
-from neolane.experiments.store import Store
+from neolane.paper import experiments as paper
+from neolane.runs.executor import execute
+from neolane.runs.grid import expand, load_sweep, make_run, unique
+from neolane.runs.store import Store
 from neolane.settings import ParamError
 
 BASE = {"scenario": "discretionary", "incident": "slow", "horizon": 60.0}

@@ -4,7 +4,8 @@ Results' intervals on a synthetic store (no simulation), titles state the runs p
 import numpy as np
 import pytest
 
-from neolane.experiments import figures, paper
+from neolane.paper import figures
+from neolane.paper import experiments as paper
 
 SEEDS = 3
 

@@ -26,7 +26,8 @@ from pathlib import Path
 
 import pytest
 
-from neolane.cli import MAX_RECORDING_BYTES, MAX_SWEEP_RUNS
+from neolane.outputs import MAX_RECORDING_BYTES
+from neolane.runs.grid import MAX_SWEEP_RUNS
 from neolane.settings.run import MAX_SEED, MAX_SEEDS
 
 DOC = Path(__file__).parent.parent / "docs" / "reliability.md"
@@ -198,9 +199,9 @@ def _fixtures(root: Path) -> dict:
     bits, foreign DuckDB and SQLite files, a store of another layout."""
     import duckdb
 
-    from neolane.experiments.executor import execute
-    from neolane.experiments.grid import expand
-    from neolane.experiments.store import Store
+    from neolane.runs.executor import execute
+    from neolane.runs.grid import expand
+    from neolane.runs.store import Store
 
     store = root / "store.duckdb"
     with Store(store) as s:
@@ -236,7 +237,7 @@ def _flip_a_data_block(root: Path, data: bytes) -> bytes:
     """The store with one flipped bit in a block that opening does not read (its data): the
     damage shows only when the rows are read."""
     from neolane.errors import StoreError
-    from neolane.experiments.store import Store
+    from neolane.runs.store import Store
 
     for i, pos in enumerate(range(12288 + 100, len(data), 4096)):
         candidate = bytearray(data)

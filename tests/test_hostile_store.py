@@ -12,9 +12,9 @@ import time
 import numba
 import pytest
 
-from neolane.experiments.executor import batch_sizes, execute
-from neolane.experiments.grid import expand, load_sweep
-from neolane.experiments.store import COLUMN_NAMES, Store
+from neolane.runs.executor import batch_sizes, execute
+from neolane.runs.grid import expand, load_sweep
+from neolane.runs.store import COLUMN_NAMES, Store
 
 BASE = {"scenario": "discretionary", "incident": "stopped", "horizon": 30.0}
 
@@ -127,7 +127,7 @@ def test_a_store_older_than_a_setting_gets_its_column_and_keeps_its_runs(tmp_pat
     sweep of the same points runs nothing again, and a new spread runs anew."""
     import duckdb
 
-    from neolane.experiments.replay import find
+    from neolane.runs.replay import find
 
     path = tmp_path / "old.duckdb"
     runs = expand(BASE, {"inflow": [800.0, 1000.0]}, [1, 2])
@@ -156,7 +156,7 @@ def test_a_reader_of_an_older_store_leaves_it_unchanged_and_sees_the_default(tmp
     replay) changes nothing in the file, and the missing column reads as its default."""
     import duckdb
 
-    from neolane.experiments.replay import find
+    from neolane.runs.replay import find
 
     path = tmp_path / "old.duckdb"
     runs = expand(BASE, {"inflow": [800.0]}, [1, 2])

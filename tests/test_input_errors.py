@@ -63,9 +63,9 @@ def test_jobs_out_of_range_creates_no_store(tmp_path, capsys):
 
 def test_unreachable_ray_cluster_is_a_cluster_error(tmp_path, monkeypatch):
     ray = pytest.importorskip("ray")
-    from neolane.experiments.executor import execute
-    from neolane.experiments.grid import make_run
-    from neolane.experiments.store import Store
+    from neolane.runs.executor import execute
+    from neolane.runs.grid import make_run
+    from neolane.runs.store import Store
 
     def refuse(*args, **kwargs):
         raise ConnectionError("Could not find any running Ray instance.")
@@ -85,7 +85,7 @@ SWEEP_HEAD = 'name = "s"\nruns = 2\n[base]\nscenario = "discretionary"\nhorizon 
 
 
 def test_sweep_csv_holds_only_this_sweeps_grid(tmp_path, capsys):  # 3
-    from neolane.experiments.store import Store
+    from neolane.runs.store import Store
 
     cfg = tmp_path / "s.toml"
     out = tmp_path / "o"
@@ -138,7 +138,7 @@ def test_run_simulates_seeds_in_bounded_batches(monkeypatch, capsys):  # 7
     import numba
     import numpy as np
 
-    from neolane import cli, engine, metrics
+    from neolane import engine, metrics, summary
     from neolane.settings import resolve
 
     real = engine.simulate
@@ -148,7 +148,7 @@ def test_run_simulates_seeds_in_bounded_batches(monkeypatch, capsys):  # 7
         sizes.append(len(specs))
         return real(specs, seeds)
 
-    monkeypatch.setattr(cli, "RUN_BATCH_PER_THREAD", 1)
+    monkeypatch.setattr(summary, "RUN_BATCH_PER_THREAD", 1)
     monkeypatch.setattr(engine, "simulate", spy)
     assert main(["run", "discretionary", "--horizon", "20", "--seeds", "7", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -199,8 +199,8 @@ def test_recording_size_is_the_engines_allocation():  # 8: the refusal's size is
 @pytest.mark.parametrize("error", ["ParamError", "StoreError", "OutputError", "ClusterError",
                                    "NotAStore"])
 def test_every_neolane_error_is_one_line_and_exit_2(monkeypatch, capsys, error):  # 10
-    from neolane import cli, errors
-    from neolane.experiments import store
+    from neolane import errors
+    from neolane.runs import command, store
 
     cls = {"ParamError": ParamError, "NotAStore": store.NotAStore}.get(error) or \
         getattr(errors, error)
@@ -209,13 +209,13 @@ def test_every_neolane_error_is_one_line_and_exit_2(monkeypatch, capsys, error):
     def fail(args):
         raise cls("x: the cause\nand a second line from a library")
 
-    monkeypatch.setattr(cli, "cmd_results", fail)
+    monkeypatch.setattr(command, "cmd_results", fail)
     assert main(["results", "export", "s.duckdb", "--out", "o.csv"]) == 2
     assert capsys.readouterr().err == "neolane: error: x: the cause\n"
 
 
 def test_store_connections_never_install_or_load_extensions(tmp_path):  # 10
-    from neolane.experiments.store import Store
+    from neolane.runs.store import Store
 
     store = Store(tmp_path / "s.duckdb")
     for read_only in (True, False):
@@ -233,7 +233,7 @@ def test_settings_are_validated_once_after_the_overrides(capsys):  # 11
 
 
 def test_sweep_is_resolved_once_per_point_and_says_so_first(tmp_path, monkeypatch, capsys):  # 14
-    from neolane.experiments import grid
+    from neolane.runs import grid
 
     calls = []
     real = grid.resolve_point

@@ -160,7 +160,7 @@ from helpers import min_gap  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from neolane.experiments.grid import make_run  # noqa: E402
+from neolane.runs.grid import make_run  # noqa: E402
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -251,7 +251,7 @@ def test_sumo_lc2013_misses_no_ramp_in_free_traffic():
     """SUMO's LC2013 with no incident at 800 veh/h/lane: (about) no routed vehicle misses
     the off-ramp (the issue's 0.0%), while enough routed vehicles get there to tell."""
     point = y.base_point("mandatory", "none", 800.0, 300.0)
-    from neolane.experiments.grid import make_run
+    from neolane.runs.grid import make_run
 
     spec = make_run(point, SEED).spec
     sumo = y.sumo_native(spec, SEED, 300.0)
@@ -269,7 +269,7 @@ def test_sumo_lc2013_misses_no_ramp_in_free_traffic():
 def test_sumo_mirrors_a_draining_engine_run():
     """With a preset that drains its routed vehicles after the end (realistic), SUMO
     simulates as long as the longest engine run but counts only the demand up to T_END."""
-    from neolane.experiments.grid import make_run
+    from neolane.runs.grid import make_run
     from neolane.settings import ParamError
 
     point = y.base_point("mandatory", "none", 800.0, 120.0)
@@ -312,7 +312,7 @@ def test_sumo_drives_the_engine_drivers_own_desired_speeds(tmp_path):
     v0_i / v0 (none without a spread), and SUMO lets the faster drivers exceed v0: on a
     free road the fastest SUMO speed is the fastest driver's desired speed, not v0."""
     from neolane.arrivals import schedule
-    from neolane.experiments.grid import make_run
+    from neolane.runs.grid import make_run
 
     point = {**y.base_point("discretionary", "none", 300.0, 120.0), "idm.v0_spread": 0.1}
     spec = make_run(point, SEED).spec

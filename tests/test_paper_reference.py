@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from neolane import engine, metrics
-from neolane.experiments.grid import make_run
+from neolane.runs.grid import make_run
 
 DATA = json.loads((Path(__file__).parent / "data" / "paper_reference.json").read_text())
 

@@ -12,10 +12,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from neolane.cli import main
-from neolane.experiments.executor import execute
-from neolane.experiments.grid import expand
-from neolane.experiments.replay import find, same_bits, spec_of_row
-from neolane.experiments.store import Store
+from neolane.runs.executor import execute
+from neolane.runs.grid import expand
+from neolane.runs.replay import find, same_bits, spec_of_row
+from neolane.runs.store import Store
 from neolane.metrics import metric_names
 
 BASE = {"scenario": "mandatory", "horizon": 60.0, "penetration": 0.5}

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from neolane.cli import main
-from neolane.experiments.executor import execute
-from neolane.experiments.grid import expand
-from neolane.experiments.results import format_rows, group_stats, plot, summary
-from neolane.experiments.store import Store
+from neolane.runs.executor import execute
+from neolane.runs.grid import expand
+from neolane.runs.results import format_rows, group_stats, plot, summary
+from neolane.runs.store import Store
 from scipy.stats import t as student_t
 
 BASE = {"scenario": "discretionary", "incident": "stopped", "horizon": 30.0}

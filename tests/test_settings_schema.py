@@ -13,8 +13,8 @@ from neolane.cli import build_parser
 from neolane.controller.record import (
     DERIVED, RECORD_SETTINGS, RUN_DTYPE, WEIGHT_COLUMNS, pack_run, pack_weights,
 )
-from neolane.experiments.grid import make_run
-from neolane.experiments.store import COLUMN_NAMES, setting_values
+from neolane.runs.grid import make_run
+from neolane.runs.store import COLUMN_NAMES, setting_values
 from neolane.settings import (
     BY_ALIAS, PER_CLASS, RUN_SETTINGS, SPEC_SETTINGS, ParamError, RunSpec, Setting, resolve,
 )

@@ -143,7 +143,8 @@ def test_summaries_pool_proportions_and_keep_counts_non_negative():
 def test_cli_summary_uses_the_declared_intervals(capsys):
     import json
 
-    from neolane.cli import format_table, main
+    from neolane.cli import main
+    from neolane.summary import format_table
 
     assert main(["run", "mandatory", "--penetration", "0.3", "--horizon", "120", "--seeds", "4",
                  "--json"]) == 0
@@ -182,7 +183,7 @@ def test_bootstrap_agrees_with_scipy_within_monte_carlo_error():
 
 
 def test_paper_failure_rate_pools_counts_over_seeds_and_inflows():
-    from neolane.experiments import paper
+    from neolane.paper import experiments as paper
 
     rows = []
     for seed, q, f, e in ((0, 800.0, 1, 1), (0, 1400.0, 0, 8), (1, 800.0, 3, 17),

@@ -15,12 +15,17 @@ from neolane.cli import main
 from neolane.controller.insertion import insert_speed
 from neolane.controller.record import pack_run
 from neolane.engine import simulate_recorded
-from neolane.experiments import ablations, pages, paper, sensitivity, studies, variations
-from neolane.experiments.grid import make_run, read_sweep
-from neolane.experiments.paper import Design, Results
-from neolane.experiments.report import Finding, findings
-from neolane.experiments.store import Store
-from neolane.experiments.variations import DEFAULT, Row, Variation
+from neolane.paper import ablations
+from neolane.paper import pages
+from neolane.paper import experiments as paper
+from neolane.paper import sensitivity
+from neolane.paper import studies
+from neolane.paper import variations
+from neolane.runs.grid import make_run, read_sweep
+from neolane.paper.experiments import Design, Results
+from neolane.paper.report import Finding, findings
+from neolane.runs.store import Store
+from neolane.paper.variations import DEFAULT, Row, Variation
 from neolane.settings import IDMParams, RunSpec
 
 TINY = Design(inflows=(800.0,), penetrations=(0.2, 1.0), noise=((0.0, 0.0), (250.0, 5.0)),
@@ -271,7 +276,7 @@ def test_reproduction_page_puts_the_presets_side_by_side(tmp_path, capsys):
 
 
 def test_small_failure_rates_keep_their_digits_in_the_findings():
-    from neolane.experiments.report import _p
+    from neolane.paper.report import _p
 
     assert [_p(r) for r in (0.0, 0.00012, 0.00049, 0.0005, 0.062, 0.764)] == [
         "0.000", "1.2e-04", "4.9e-04", "0.001", "0.062", "0.764"]

@@ -13,8 +13,8 @@ from optuna.trial import TrialState
 
 from neolane import engine, metrics, scenarios
 from neolane.cli import main
-from neolane.experiments import tuning
-from neolane.experiments.tune_file import read_tune
+from neolane.tuning import study as tuning
+from neolane.tuning.tune_file import read_tune
 from neolane.settings import ParamError, resolve
 
 TINY_BASE = """

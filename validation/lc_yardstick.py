@@ -398,7 +398,7 @@ def resolve_presets(point: dict, presets: list[str | None]) -> tuple[list[tuple[
     """(label, point) per preset (None: the engine's defaults) and notes: a preset that
     ``make_run`` rejects falls back to the point without it (one entry per distinct
     point)."""
-    from neolane.experiments.grid import make_run
+    from neolane.runs.grid import make_run
     from neolane.settings import ParamError
 
     out, notes = [], []
@@ -422,7 +422,7 @@ def resolve_presets(point: dict, presets: list[str | None]) -> tuple[list[tuple[
 
 def engine_recorded(point: dict, seed: int):
     from neolane.engine import simulate_recorded
-    from neolane.experiments.grid import make_run
+    from neolane.runs.grid import make_run
 
     spec = make_run(point, seed).spec
     return spec, simulate_recorded(spec, seed, record_every=1)
@@ -439,7 +439,7 @@ def run_seed(case: str, inflow: float, seed: int, engines: list[tuple[str, dict]
     gets the first run's vehicle's (speedFactor).
     depart_speed: see :func:`sumo_native`."""
     from neolane import layout as L
-    from neolane.experiments.grid import make_run
+    from neolane.runs.grid import make_run
 
     results, checks = {}, {}
     t_end = t_stop = None

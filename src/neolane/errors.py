@@ -3,7 +3,7 @@
 
 - ``ParamError`` (``neolane.settings``): a setting or argument that is not allowed.
 - ``StoreError``: a result store that cannot be used (damaged, unreadable, held by another
-  process); ``experiments.store.NotAStore`` (also a ParamError): a file given as a store that
+  process); ``runs.store.NotAStore`` (also a ParamError): a file given as a store that
   is not a neolane store.
 - ``OutputError``: an output that cannot be written (trajectories, plots, exports, the
   resolved configuration, standard output).
@@ -11,6 +11,11 @@
 """
 
 from __future__ import annotations
+
+EXIT_USAGE = 2
+"""Exit code of every NeolaneError (and of argparse's usage errors)."""
+EXIT_INTERRUPTED = 130
+"""Exit code of a command interrupted by Ctrl-C (128 + SIGINT)."""
 
 
 class NeolaneError(Exception):

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from neolane.backends.sumo_network import LANE_WIDTH, main_edges
 from neolane.engine import Recording
 from neolane.errors import OutputError
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, REASONS
 from neolane.settings import ParamError, RunSpec
+from neolane.sumo_names import LANE_WIDTH, main_edges
 
 CLASS_LABELS = ("human", "cav", "incident")
 ROUTE_LABELS = ("main", "ramp", "failed")
@@ -61,11 +61,6 @@ def _write_parquet(path: Path, table: dict) -> None:
     pq.write_table(pa.table(arrays), path)
 
 
-TABLE_SUFFIXES = (".csv", ".parquet")
-TRAJECTORY_SUFFIXES = (*TABLE_SUFFIXES, ".xml")
-"""What ``--trajectories`` writes: CSV, Parquet, or SUMO XML (FCD and lane-change output)."""
-
-
 def write_table(path: str | Path, table: dict) -> None:
     """Write a column dict to ``path``; the format follows the suffix (.csv or .parquet)."""
     path = Path(path)
@@ -81,7 +76,7 @@ def write_table(path: str | Path, table: dict) -> None:
 
 def sumo_lanes(spec: RunSpec, lane: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """SUMO lane ids (``<edge>_<index>``, the edges of the SUMO backend's network,
-    backends.sumo_network) and positions on that edge [m] of neolane lanes and positions."""
+    neolane.sumo_names) and positions on that edge [m] of neolane lanes and positions."""
     edges = main_edges(spec)
     starts = np.array([x for _, x in edges])
     # the edge holding each position (a position before 0 counts on the first edge)

@@ -15,6 +15,8 @@ from __future__ import annotations
 from typing import Callable
 
 from neolane.settings import Demand, Incident, ParamError, Road, RunSpec
+from neolane.settings.drivers import cav_weights
+from neolane.settings.flat import apply, layer
 
 SCENARIOS: dict[str, Callable[[str | None], RunSpec]] = {}
 """Scenario name -> factory of its RunSpec for an incident kind (None: its default)."""
@@ -66,9 +68,6 @@ def build(name: str, incident_kind: str | None = None, model: str | None = None,
     the CAVs of a named model (settings.drivers) when ``model`` is given, and any
     parameters set by option name or dotted key, e.g.
     ``build("mandatory", model="neo", inflow=1400, **{"lc.x_safe": 150})``."""
-    from neolane.settings.drivers import cav_weights
-    from neolane.settings.resolve import apply, layer
-
     if name not in SCENARIOS:
         raise ParamError(f"scenario: must be one of {', '.join(SCENARIOS)}, got {name!r}")
     spec = SCENARIOS[name](incident_kind)

@@ -9,8 +9,8 @@ import random
 from pathlib import Path
 
 from neolane import engine, metrics
-from neolane.experiments import paper
-from neolane.experiments.grid import make_run
+from neolane.paper import experiments as paper
+from neolane.runs.grid import make_run
 
 SAMPLES_PER_EXPERIMENT = 12
 SEEDS = (0, 7)

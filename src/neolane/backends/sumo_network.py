@@ -23,13 +23,12 @@ import tempfile
 from pathlib import Path
 
 from neolane.settings import ParamError, RunSpec
+from neolane.sumo_names import (  # noqa: F401  (main_edges: read by backends.sumo)
+    LANE_WIDTH, MAIN2_EDGE, MAIN_EDGE, RAMP_EDGE, has_ramp_edge, main_edges,
+)
 
-MAIN_EDGE = "main"
-MAIN2_EDGE = "main2"
-RAMP_EDGE = "ramp"
 RAMP_LENGTH = 100.0
 """Length of the off-ramp edge [m] (vehicles on it have left the highway)."""
-LANE_WIDTH = 3.2
 
 
 def _cache_dir() -> Path:
@@ -60,17 +59,6 @@ def sumo_tool(name: str) -> str:
     if found:
         return found
     raise ParamError(f"backend sumo: {name} not found: pip install 'neolane[sumo]'")
-
-
-def main_edges(spec: RunSpec) -> list[tuple[str, float]]:
-    """The main-road edges in driving order with the x of their start [m]."""
-    if spec.road.ramp_pos is None or spec.road.ramp_pos >= spec.road.length:
-        return [(MAIN_EDGE, 0.0)]
-    return [(MAIN_EDGE, 0.0), (MAIN2_EDGE, float(spec.road.ramp_pos))]
-
-
-def has_ramp_edge(spec: RunSpec) -> bool:
-    return len(main_edges(spec)) > 1
 
 
 def road_key(spec: RunSpec, speed_limit: float) -> str:

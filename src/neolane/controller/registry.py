@@ -1,13 +1,8 @@
-"""Names of the lane-change models (no numba here: settings import it to validate).
+"""The codes of the lane-change models as the controller reads them (defined, with every
+other name whose index is a compiled code, in ``neolane.codes``).
 
-A model's code is its index in LANE_CHANGE_MODELS; ``controller.models.local_incentive``
-dispatches on it. Adding a model: its file in controller/, its name here, its branch
-in ``controller.models.local_incentive`` (docs/architecture.md).
+Adding a model: its file in controller/, its name in ``codes.LANE_CHANGE_MODELS``, its
+branch in ``controller.models.local_incentive`` (docs/architecture.md).
 """
 
-LANE_CHANGE_MODELS = ("mobil", "mobil-keep-right")
-"""mobil: MOBIL with NEO's downstream and mandatory terms (the paper's generalised
-incentive); mobil-keep-right: the same with the asymmetric 'European' rules of Kesting,
-Treiber and Helbing (2007): keep-right bias and no passing on the right."""
-
-MOBIL, MOBIL_KEEP_RIGHT = range(len(LANE_CHANGE_MODELS))
+from neolane.codes import LANE_CHANGE_MODELS, MOBIL, MOBIL_KEEP_RIGHT  # noqa: F401

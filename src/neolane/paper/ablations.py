@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from neolane.experiments.variations import DEFAULT, Row, Variation, by_name, shift
+from neolane.paper.variations import DEFAULT, Row, Variation, by_name, shift
 from neolane.settings.spec import DOWNSTREAM_SCOPES
 
 REMOVALS = (
@@ -79,7 +79,7 @@ def figure(rows_by_preset: dict[str, list[Row]], res_by_preset: dict, out: Path,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from neolane.experiments.paper import BASE_PENETRATION, BASELINE, CAV_MODELS, MANDATORY_NEO
+    from neolane.paper.experiments import BASE_PENETRATION, BASELINE, CAV_MODELS, MANDATORY_NEO
 
     presets = list(rows_by_preset)
     fig, axes = plt.subplots(len(presets), 2, squeeze=False,

@@ -19,7 +19,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
-from neolane.experiments.grid import Run, make_run, unique
+from neolane.runs.grid import Run, make_run, unique
 from neolane.metrics import mean_ci
 from neolane.stats import pooled_proportion
 

@@ -1,7 +1,7 @@
 """The paper's four figures from stored results: every point with its 95% interval and the
 number of runs (seeds) behind it, in the colour-blind-safe Okabe-Ito palette.
 
-Intervals (neolane.experiments.paper.Results): t-intervals over seeds for gains and speeds,
+Intervals (neolane.paper.experiments.Results): t-intervals over seeds for gains and speeds,
 Wilson intervals of the counts pooled over seeds for failure rates. Gain axes show 0,
 failure-rate axes start at 0, speed axes span at least SPEED_SPAN, so that small differences
 look small; legends sit below the panels, off the data. Each function returns the numbers it
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from neolane.experiments.paper import (
+from neolane.paper.experiments import (
     BASELINE, BASE_PENETRATION, CAV_MODELS, INCIDENTS, INFLOWS, MANDATORY_NEO, PENETRATIONS,
     SIGMA_V, SIGMA_X, Results,
 )

@@ -9,10 +9,10 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from neolane.experiments import ablations
-from neolane.experiments.report import FINDING_NAMES, KEY_NUMBERS, findings
-from neolane.experiments.studies import read_reproduction, read_rows
-from neolane.experiments.variations import (
+from neolane.paper import ablations
+from neolane.paper.report import FINDING_NAMES, KEY_NUMBERS, findings
+from neolane.paper.studies import read_reproduction, read_rows
+from neolane.paper.variations import (
     RANK, STUDY_DESIGN, by_name, explain, matrix, robust,
 )
 
@@ -50,7 +50,7 @@ def sensitivity_page(folders: list[Path], out: Path, command: str) -> str | None
     lines = ["# Sensitivity of the findings to the choices the paper leaves open", "",
              f"Pages written by `{command}`. One choice at a time is moved away from the preset "
              "(rows: choice = value; the shipped sweep files "
-             "`src/neolane/experiments/sweeps/*.toml`, docs/model.md for each choice); "
+             "`src/neolane/paper/sweeps/*.toml`, docs/model.md for each choice); "
              "choices of the incident broadcast (`detection.*`) change NEO's runs only, "
              "every other choice changes every run, the human-only baselines included "
              "(gains stay paired under the same settings).", "", RULES, ""]

@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from neolane.experiments.paper import (
+from neolane.paper.experiments import (
     BASELINE, BASE_PENETRATION, CAV_MODELS, EXPERIMENTS, FULL, MANDATORY_NEO, Design, Results,
 )
 

@@ -1,8 +1,8 @@
 """Sensitivity of every verdict to the choices the paper leaves open, one at a time around
 a preset.
 
-Each choice is a sweep file shipped in ``experiments/sweeps/`` (the format of ``neolane
-sweep``, experiments.grid.read_sweep): its ``[grid]`` lists the values of the choice (one
+Each choice is a sweep file shipped in ``paper/sweeps/`` (the format of ``neolane
+sweep``, runs.grid.read_sweep): its ``[grid]`` lists the values of the choice (one
 setting), its ``[base]`` settings every one of its rows carries (a second setting that
 must move with the first, or a single row of several settings with no grid). Each value
 is one row: the paper's experiments on variations.STUDY_DESIGN with the choice set at
@@ -14,8 +14,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from neolane.experiments.grid import _flat_grid, read_sweep
-from neolane.experiments.variations import DEFAULT, Variation
+from neolane.runs.grid import _flat_grid, read_sweep
+from neolane.paper.variations import DEFAULT, Variation
 
 SWEEPS = Path(__file__).parent / "sweeps"
 """The shipped sweep files, one per choice."""

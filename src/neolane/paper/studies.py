@@ -12,9 +12,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from neolane.experiments import ablations, paper, sensitivity
-from neolane.experiments.store import Store
-from neolane.experiments.variations import (
+from neolane.paper import ablations
+from neolane.paper import experiments as paper
+from neolane.paper import sensitivity
+from neolane.runs.store import Store
+from neolane.paper.variations import (
     STUDY_DESIGN, Row, check_rows, read_study_file, study_runs, write_study_file,
 )
 from neolane.settings import ParamError

@@ -3,10 +3,10 @@ time, each row checked with the reproduction's verdict rules (report.findings).
 
 A :class:`Variation` changes some settings at the points of a Design (all points, or only
 those whose runs NEO drives); a point it does not change is the preset's own run, with the
-same key, so it is simulated once and shared by every row. Ablations (experiments.
-ablations) change NEO's weights; the sensitivity study (experiments.sensitivity) changes
+same key, so it is simulated once and shared by every row. Ablations (paper.ablations)
+change NEO's weights; the sensitivity study (paper.sensitivity) changes
 the choices the paper leaves open. A row is read on the runs it names only, so its
-baselines are the human-only runs under the same settings (the pairing of paper.py).
+baselines are the human-only runs under the same settings (the pairing of paper/experiments.py).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from neolane.experiments.grid import Run, expand, unique
-from neolane.experiments.paper import EXPERIMENTS, Design, Results, points
-from neolane.experiments.report import FINDING_NAMES, Finding, findings
+from neolane.runs.grid import Run, expand, unique
+from neolane.paper.experiments import EXPERIMENTS, Design, Results, points
+from neolane.paper.report import FINDING_NAMES, Finding, findings
 from neolane.settings import ParamError
 
 NEO = "neo"

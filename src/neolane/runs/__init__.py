@@ -1,2 +1,3 @@
-"""Experiments: factorial grids of run settings times seeds, executed locally or on Ray,
-stored in a resumable DuckDB file, turned into the paper's figures and a report."""
+"""Runs: factorial grids of run settings times seeds (``grid``), executed locally or on
+Ray (``executor``) into a resumable DuckDB store (``store``), looked at (``results``) and
+replayed bit for bit (``replay``); ``command`` owns ``neolane sweep | results | replay``."""

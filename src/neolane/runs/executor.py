@@ -15,8 +15,8 @@ import numpy as np
 
 from neolane import __version__
 from neolane.errors import ClusterError, one_line
-from neolane.experiments.grid import Run
-from neolane.experiments.store import Store, row
+from neolane.runs.grid import Run
+from neolane.runs.store import Store, row
 from neolane.settings import ParamError
 
 ENGINE = "neolane-numba"

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from neolane.errors import OutputError
-from neolane.experiments.grid import run_key
-from neolane.experiments.store import LABEL_COLUMNS, Store
+from neolane.runs.grid import run_key
+from neolane.runs.store import LABEL_COLUMNS, Store
 from neolane.metrics import metric_names, run_metrics
 from neolane.settings import SECTIONS, SPEC_SETTINGS, ParamError, RunOptions, RunSpec
 
@@ -133,14 +133,6 @@ def difference_report(r: Replayed, version: str) -> str:
     return "\n".join(lines)
 
 
-def title(run: StoredRun) -> str:
-    """A figure title naming the run."""
-    spec, lab = run.spec, run.labels
-    return (f"{lab['scenario']} ({spec.incident.kind} incident), {spec.demand.inflow:g} "
-            f"veh/h/lane, penetration {spec.demand.penetration:g} ({lab['model']}), "
-            f"seed {run.seed}, run {run.key[:10]}")
-
-
 def options(run: StoredRun) -> RunOptions:
     """The run options that make ``neolane run`` simulate this run's spec and seed."""
     lab = run.labels
@@ -148,77 +140,22 @@ def options(run: StoredRun) -> RunOptions:
                       preset=lab["preset"], seed=run.seed, seeds=1)
 
 
-def write_outputs(r: Replayed, out: Path, version: str, trajectories: str = ".csv") -> list[Path]:
+def write_outputs(r: Replayed, out: Path, trajectories: str = ".csv") -> list[Path]:
     """Write a replayed run's outputs into the folder ``out``: trajectories (FCD columns,
     ``trajectories`` .csv, .parquet or .xml for SUMO FCD XML) and its lane changes, the
-    time-space diagram, run.config.toml (``neolane run --config`` and ``neolane replay
-    --config`` take it) and the viewer page run.html (neolane.viewer); the paths written."""
-    from neolane.io import write_recording
-    from neolane.plots import time_space
-    from neolane.settings.resolve import dump_toml
-    from neolane.viewer import view_recording
+    time-space diagram, the viewer page run.html (neolane.viewer) and run.config.toml
+    (``neolane run --config`` and ``neolane replay --config`` take it); the paths
+    written."""
+    from neolane import outputs
 
     run = r.run
+    title = outputs.run_title(run.spec, run.labels["scenario"], run.labels["model"],
+                              run.seed) + f", run {run.key[:10]}"
     try:
         out.mkdir(parents=True, exist_ok=True)
-        written = write_recording(out / f"trajectories{trajectories}", r.recording, run.spec)
-        figure = out / "time_space.png"
-        time_space(r.recording, figure, run.spec.road.n_lanes, title(run),
-                   run.spec.idm.v0_max, run.spec.road.ramp_pos)
-        config = out / "run.config.toml"
-        config.write_text(dump_toml(run.spec, options(run), version), encoding="utf-8")
-        page = view_recording(r.recording, run.spec, out / "run.html", title(run))
     except OSError as e:
         raise OutputError(f"out: cannot write into {out}: {e.strerror or e}") from None
-    return [*written, figure, config, page]
-
-
-TRAJECTORY_FORMATS = {"csv": ".csv", "parquet": ".parquet", "xml": ".xml"}
-
-
-def recording_period(spec: RunSpec, record_every: float, max_bytes: int) -> int:
-    """The recording period in steps of ``record_every`` [s]; ParamError unless it is a
-    whole number of steps and the recording fits in ``max_bytes``."""
-    from neolane.engine import recording_bytes
-    from neolane.settings.schema import is_multiple
-
-    if not (record_every > 0 and is_multiple(record_every, spec.sim.dt)):
-        raise ParamError(f"record_every: must be a positive whole number of steps dt = "
-                         f"{spec.sim.dt:g} s, got {record_every:g} s")
-    every = round(record_every / spec.sim.dt)
-    size = recording_bytes(spec, every)
-    if size > max_bytes:
-        raise ParamError(f"record_every: recording this run needs {size / 2 ** 30:.1f} GiB of "
-                         f"memory, more than {max_bytes / 2 ** 30:g} GiB; use a larger "
-                         "--record-every")
-    return every
-
-
-def command(args, version: str, max_bytes: int) -> int:
-    """``neolane replay`` (args from cli.build_parser): 0 when the replay equals the stored
-    run bit for bit (outputs written), 1 with the differences printed when not."""
-    import sys
-
-    from neolane.settings import resolve
-
-    if (args.key is None) == (args.config is None):
-        raise ParamError("replay: name the run by KEY or by --config FILE.toml (not both)")
-    store = Store(args.store, create=False)
-    if args.config is not None:
-        spec, opts = resolve.resolve(resolve.layer(resolve.load_toml(args.config)))
-        run = find(store, seed=opts.seed if args.seed is None else args.seed, spec=spec)
-    else:
-        run = find(store, key=args.key, seed=args.seed)
-    out = Path(args.out or f"replay_{run.key[:12]}")
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"out: {out} is not a directory")
-    r = replay(run, recording_period(run.spec, args.record_every, max_bytes))
-    if r.differences:
-        print(difference_report(r, version), file=sys.stderr)
-        return 1
-    written = write_outputs(r, out, version, TRAJECTORY_FORMATS[args.format])
-    print(f"run {run.key} (seed {run.seed}): all {len(run.metrics)} metrics equal the stored "
-          "ones bit for bit")
-    for path in written:
-        print(f"wrote {path}")
-    return 0
+    written = outputs.write(r.recording, run.spec, {
+        "trajectories": out / f"trajectories{trajectories}", "plot": out / "time_space.png",
+        "view": out / "run.html"}, title)
+    return [*written, outputs.write_config(out / "run.config.toml", run.spec, options(run))]

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from neolane.errors import OutputError
-from neolane.experiments.store import COLUMNS, LABEL_COLUMNS, Store, setting_columns
 from neolane.metrics import CLASS_NAMES, UNITS, mean_ci
+from neolane.runs.store import COLUMNS, LABEL_COLUMNS, Store, setting_columns
 from neolane.settings import SPEC_SETTINGS, ParamError
 
 GROUP_LABELS = ("scenario", "incident", "preset")
@@ -268,23 +268,3 @@ def _draw(stats: dict, x: str, y: str, by: str | None, caption: str, out: Path) 
     finally:
         plt.close(fig)
 
-
-# -- the command line -------------------------------------------------------------------------
-
-def command(args) -> int:
-    """``neolane results summary | query | plot`` (args from cli.build_parser): print or
-    write, exit code 0."""
-    store = Store(args.store, create=False)
-    if args.action == "summary":
-        print(summary(store))
-    elif args.action == "query" and args.out is None:
-        names, rows = store.query(args.sql)
-        print(format_rows(names, rows))
-        print(f"({len(rows)} rows)")
-    elif args.action == "query":
-        print(f"wrote {store.query(args.sql, out=args.out)}")
-    else:
-        out = args.out or f"{args.y}_over_{args.x}" + (f"_by_{args.by}" if args.by else "") + ".png"
-        path, caption = plot(store, args.x, args.y, args.by, out, args.where)
-        print(f"wrote {path} ({caption})")
-    return 0

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from neolane.errors import OutputError, StoreError, one_line
-from neolane.experiments.grid import UNKEYED_AT_DEFAULT
+from neolane.runs.grid import UNKEYED_AT_DEFAULT
 from neolane.metrics import metric_names
 from neolane.settings import SPEC_SETTINGS, ParamError
 

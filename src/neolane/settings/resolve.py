@@ -12,7 +12,9 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 
-from neolane.settings import BY_ALIAS, BY_KEY, SECTIONS, SPEC_SETTINGS, RunOptions, RunSpec
+from neolane import scenarios
+from neolane.settings import SECTIONS, SPEC_SETTINGS, RunOptions, RunSpec
+from neolane.settings.flat import apply, layer
 from neolane.settings.run import PRESETS_DIR
 from neolane.settings.schema import ParamError
 
@@ -23,42 +25,6 @@ incident is written as its [incident] table, since TOML allows no key of that na
 beside the table)."""
 SWEEP_OPTIONS = ("scenario", "incident", "model", "preset")
 """Run options a sweep may set or vary (besides every parameter)."""
-
-
-def layer(updates: dict, allowed_options=None) -> dict:
-    """A config-file, command-line or sweep dict as flat ``{key: checked value}``.
-
-    Keys: option names and aliases (``inflow``), dotted keys (``lc.x_safe``) and section
-    tables (``{"lc": {"x_safe": 150}}``). allowed_options: the run options accepted
-    (default: all)."""
-    out = {}
-    for name, value in updates.items():
-        if isinstance(value, dict) and name in SECTIONS:
-            for field, v in value.items():
-                _put(out, f"{name}.{field}", v, allowed_options)
-        elif name in BY_ALIAS:
-            _put(out, BY_ALIAS[name].key, value, allowed_options, label=name)
-        elif "." in name:
-            _put(out, name, value, allowed_options)
-        else:
-            options = [n for n, s in BY_ALIAS.items()
-                       if s.section != "run" or allowed_options is None
-                       or n in allowed_options]
-            raise ParamError(f"{name}: unknown field (allowed: {', '.join(options)}, "
-                             f"and the tables {', '.join(SECTIONS)})")
-    return out
-
-
-def _put(out: dict, key: str, value, allowed_options, label: str | None = None) -> None:
-    s = BY_KEY.get(key)
-    if s is None or (s.section == "run" and allowed_options is not None
-                     and s.name not in allowed_options):
-        section = key.partition(".")[0]
-        if section not in SECTIONS:
-            raise ParamError(f"{key}: unknown field (sections: {', '.join(SECTIONS)})")
-        known = [f.name for f in dataclasses.fields(SECTIONS[section])]
-        raise ParamError(f"{key}: unknown field (allowed: {', '.join(known)})")
-    out[key] = s.check(value, label or key)
 
 
 def check_toml_integers(value, where: str = "") -> None:
@@ -114,8 +80,12 @@ def parse_assignment(text: str) -> dict:
 
 
 def options(flat: dict) -> RunOptions:
-    """The run options of flat settings (defaults where not given)."""
-    return RunOptions(**{k[4:]: v for k, v in flat.items() if k.startswith("run.")})
+    """The run options of flat settings (defaults where not given); ParamError without a
+    scenario."""
+    opts = RunOptions(**{k[4:]: v for k, v in flat.items() if k.startswith("run.")})
+    if opts.scenario is None:
+        raise ParamError(f"scenario: required, one of {', '.join(scenarios.SCENARIOS)}")
+    return opts
 
 
 def preset(name: str) -> dict:
@@ -132,23 +102,8 @@ _PRESETS: dict = {}
 def base_spec(opts: RunOptions) -> RunSpec:
     """The spec of the options' scenario, incident, CAV model and preset, before any
     parameter given by the user."""
-    from neolane import scenarios
-
     spec = scenarios.build(opts.scenario, opts.incident, model=opts.model)
     return apply(spec, preset(opts.preset))
-
-
-def apply(spec: RunSpec, flat: dict) -> RunSpec:
-    """A spec with the parameters of flat settings set (run options ignored); each section
-    is rebuilt once and the whole spec checked once, on the final values."""
-    changes = {}
-    for key, value in flat.items():
-        section, _, field = key.partition(".")
-        if section != "run":
-            changes.setdefault(section, {})[field] = value
-    sections = {name: dataclasses.replace(getattr(spec, name), **fields)
-                for name, fields in changes.items()}
-    return dataclasses.replace(spec, **sections)
 
 
 def resolve(flat: dict) -> tuple[RunSpec, RunOptions]:

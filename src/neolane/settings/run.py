@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from neolane.settings.drivers import MODELS
-from neolane.settings.schema import ParamError, Section, setting
+from neolane.settings.schema import Section, setting
 from neolane.settings.spec import INCIDENT_KINDS
 
 PRESETS_DIR = Path(__file__).with_name("presets")
@@ -78,9 +78,3 @@ class RunOptions(Section):
         "engine", "", "with --backend sumo, who inserts vehicles: engine (the engine's "
         "per-lane queues and insertion speeds) or sumo (SUMO's own, departSpeed max)",
         choices=("engine", "sumo"))
-
-    def constraints(self) -> None:
-        if self.scenario is None:
-            from neolane.scenarios import SCENARIOS
-
-            raise ParamError(f"scenario: required, one of {', '.join(SCENARIOS)}")

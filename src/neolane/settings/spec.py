@@ -10,15 +10,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from neolane.controller.registry import LANE_CHANGE_MODELS
+from neolane.codes import DOWNSTREAM_SCOPES, INCIDENT_KINDS, LANE_CHANGE_MODELS, NOISE_SCALINGS
 from neolane.settings.schema import ParamError, Section, is_multiple, section, setting
-
-INCIDENT_KINDS = ("none", "stopped", "slow")
-"""Incident kinds; their index is the compiled code."""
-DOWNSTREAM_SCOPES = ("all", "incident-lane", "leaving")
-"""Scopes of the downstream term; their index is the compiled code."""
-NOISE_SCALINGS = ("sqrt-dt", "per-step")
-"""Scalings of the acceleration noise with the step; their index is the compiled code."""
 V0_TRUNCATION = 2.0
 """Desired-speed factors are redrawn beyond this many standard deviations (idm.v0_spread)."""
 

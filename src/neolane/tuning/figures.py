@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from neolane.experiments.tune_file import TuneFile
+from neolane.tuning.tune_file import VALUES_ATTR, TuneFile
 
 OKABE_ITO = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442",
              "#000000")
@@ -33,10 +33,10 @@ def _complete(study) -> list:
 
 def _interval(trial, tune: TuneFile) -> tuple[float, float]:
     """The 95% t-interval of a trial's objective over its seeds (NaN for one seed)."""
-    from neolane.experiments.tuning import Summary, VALUES_ATTR, _seed_objective
+    from neolane.metrics import mean_ci
 
-    s = Summary.of(_seed_objective(trial.user_attrs[VALUES_ATTR], tune.objective))
-    return s.low, s.high
+    _, low, high, _ = mean_ci(tune.objective.per_seed(trial.user_attrs[VALUES_ATTR]))
+    return low, high
 
 
 def _param_label(p) -> str:

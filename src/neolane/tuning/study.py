@@ -1,4 +1,4 @@
-"""``neolane tune``: an Optuna study over settings of the schema (experiments.tune_file),
+"""``neolane tune``: an Optuna study over settings of the schema (tuning.tune_file),
 its held-out evaluation against baselines, and its outputs.
 
 - Paired seeds (common random numbers): every trial, and every baseline, runs the same
@@ -36,17 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from neolane.errors import OutputError, StoreError, one_line
-from neolane.experiments.tune_file import Objective, Param, TuneFile
+from neolane.tuning.tune_file import (
+    DEFINITION_ATTR, ERROR_ATTR, VALUES_ATTR, Objective, Param, TuneFile,
+)
 from neolane.settings import ParamError
 from neolane.settings.resolve import SWEEP_OPTIONS, dump_toml, layer, resolve
-
-DEFINITION_ATTR = "neolane_definition"
-"""Study user attribute: TuneFile.definition of the study."""
-ERROR_ATTR = "error"
-VALUES_ATTR = "seed_values"
-"""Trial user attributes: why its settings or objective were invalid (a failed trial
-without it was cut off by an interruption), and its per-seed metric values."""
-
 
 def _optuna():
     try:
@@ -81,7 +75,7 @@ class Evaluation:
 
     def per_seed(self, objective: Objective) -> np.ndarray:
         """The weighted sum seed by seed (NaN where a metric is undefined)."""
-        return sum(w * self.values[m] for m, w in objective.weights.items())
+        return objective.per_seed(self.values)
 
 
 def spec_of(settings: dict):
@@ -322,7 +316,7 @@ def conclude(tune: TuneFile, study, out: Path, ran: int, progress: bool = False)
     metrics = list(tune.objective.weights)
     names = list(configs)
     base_train = evaluate([specs[n] for n in names[1:]], tune.seeds, metrics)
-    train = {"best": Summary.of(_seed_objective(best.user_attrs[VALUES_ATTR], tune.objective))}
+    train = {"best": Summary.of(tune.objective.per_seed(best.user_attrs[VALUES_ATTR]))}
     train.update({n: Summary.of(ev.per_seed(tune.objective))
                   for n, ev in zip(names[1:], base_train)})
     holdout, gains, held = {}, {}, {}
@@ -338,14 +332,10 @@ def conclude(tune: TuneFile, study, out: Path, ran: int, progress: bool = False)
     return replace(outcome, files=files)
 
 
-def _seed_objective(values: dict, objective: Objective) -> np.ndarray:
-    return sum(w * np.asarray(values[m], dtype=float) for m, w in objective.weights.items())
-
-
 def _write(outcome: Outcome, study, out: Path, best_spec, best_settings: dict, held: dict,
            baseline_train: dict) -> list[Path]:
     from neolane import __version__
-    from neolane.experiments.tuning_figures import history, importance
+    from neolane.tuning.figures import history, importance
 
     tune = outcome.tune
     files = []
@@ -394,7 +384,7 @@ def _trials_csv(study, tune: TuneFile, path: Path) -> Path:
     rows = []
     for t in study.get_trials(deepcopy=False):
         values = t.user_attrs.get(VALUES_ATTR)
-        s = Summary.of(_seed_objective(values, tune.objective)) if values else None
+        s = Summary.of(tune.objective.per_seed(values)) if values else None
         rows.append([t.number, t.state.name.lower(),
                      *(t.params.get(p.name, "") for p in tune.params),
                      "" if t.value is None else t.value,
@@ -464,8 +454,8 @@ def report(outcome: Outcome) -> str:
 def run_tune(path: str, out: Path, jobs: int | None = None, progress: bool = False) -> Outcome:
     """``neolane tune TUNE.toml``: read and check the file, run (or continue) the study in
     OUT/NAME.db, evaluate on the held-out seeds, write the outputs."""
-    from neolane.experiments.executor import check_jobs
-    from neolane.experiments.tune_file import read_tune
+    from neolane.runs.executor import check_jobs
+    from neolane.tuning.tune_file import read_tune
 
     tune = read_tune(path)
     check_jobs(jobs)

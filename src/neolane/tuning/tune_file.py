@@ -42,7 +42,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from neolane.experiments.grid import SWEEP_NAME, resolve_point
+import numpy as np
+
+from neolane.runs.grid import SWEEP_NAME, resolve_point
 from neolane.settings import BY_ALIAS, BY_KEY, SECTIONS, ParamError, RunSpec, Setting
 from neolane.settings.resolve import SWEEP_OPTIONS, load_toml
 from neolane.settings.run import MAX_SEED
@@ -56,6 +58,13 @@ MAX_TRIALS = 100_000
 MAX_RUNS = 100_000
 """Most seeds per trial and held-out seeds."""
 MAX_BATCH = 256
+
+DEFINITION_ATTR = "neolane_definition"
+"""Study user attribute: TuneFile.definition of the study."""
+ERROR_ATTR = "error"
+VALUES_ATTR = "seed_values"
+"""Trial user attributes: why its settings or objective were invalid (a failed trial
+without it was cut off by an interruption), and its per-seed metric values."""
 
 
 @dataclass(frozen=True)
@@ -101,6 +110,11 @@ class Objective:
                              .removesuffix("_cav"), "")
             return f"{metric} [{unit}]" if unit else metric
         return " + ".join(f"{w:g} * {m}" for m, w in self.weights.items())
+
+    def per_seed(self, values: dict):
+        """The weighted sum seed by seed of per-seed metric values (metric -> values; NaN
+        where a metric is undefined)."""
+        return sum(w * np.asarray(values[m], dtype=float) for m, w in self.weights.items())
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,8 @@ import argparse
 from pathlib import Path
 
 
-def add_parser(sub) -> None:
-    """Register ``view`` on the CLI's subparsers."""
+def add_view_parser(sub) -> None:
+    """Register ``view`` and its handler on the CLI's subparsers."""
     p = sub.add_parser(
         "view", help="write a browser replay viewer (one self-contained HTML file) of "
                      "recorded trajectories",
@@ -27,11 +27,17 @@ def add_parser(sub) -> None:
                    help="the run's configuration (default: the one beside TRAJ, if any)")
     p.add_argument("--title", default="", help="title of the page (default: from the "
                    "configuration, else the file name)")
+    p.set_defaults(handler=cmd_view)
+
+
+PARSERS = {"view": add_view_parser}
+"""Command name -> the function registering its parser and handler."""
 
 
 def road_meta(fcd: dict, traj: Path, config: str | None, title: str):
     """The RoadMeta of ``neolane view`` (see the module docstring)."""
-    from neolane.settings import ParamError
+    from neolane.outputs import run_title
+    from neolane.settings import ParamError, resolve
     from neolane.viewer.encode import codes
     from neolane.viewer.meta import RoadMeta
 
@@ -40,13 +46,15 @@ def road_meta(fcd: dict, traj: Path, config: str | None, title: str):
         path = Path(config) if config is not None else beside
         if not path.is_file():
             raise ParamError(f"config: no such file: {path}")
-        return RoadMeta.from_config(path, title)
+        spec, opts = resolve.resolve(resolve.layer(resolve.load_toml(str(path))))
+        return RoadMeta.from_spec(spec, title or run_title(spec, opts.scenario, opts.model),
+                                  source=f"config {path.name}")
     return RoadMeta.infer(codes(fcd), title or traj.name)
 
 
 def cmd_view(args: argparse.Namespace) -> int:
     """``neolane view``: read, check, write the page, print its path."""
-    from neolane.cli import check_output_file
+    from neolane.outputs import check_output_file
     from neolane.viewer.page import check_out_path, write_viewer
     from neolane.viewer.read import read_trajectories
 

@@ -1,10 +1,10 @@
 """The road the viewer draws: its geometry, the incident and the speed scale [SI units].
 
 Three sources, best first: a RunSpec (``RoadMeta.from_spec``: ``neolane run --view``,
-``replay``), the resolved configuration a run writes beside its trajectories
-(``TRAJ.csv.config.toml``, or any ``--config FILE.toml``: ``from_config``), and, for a
-bare trajectory file, an estimate from the rows themselves (``infer``, documented there;
-the page says that its geometry was inferred).
+``replay``, and ``neolane view`` with the resolved configuration a run writes beside its
+trajectories, ``TRAJ.csv.config.toml``, or any ``--config FILE.toml``), and, for a bare
+trajectory file, an estimate from the rows themselves (``infer``, documented there; the
+page says that its geometry was inferred).
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -50,17 +49,6 @@ class RoadMeta:
                    incident_kind=spec.incident.kind, incident_lane=spec.incident.lane,
                    incident_pos=spec.incident.pos, v0=spec.idm.v0,
                    vehicle_length=spec.idm.length, title=title, source=source)
-
-    @classmethod
-    def from_config(cls, path: str | Path, title: str = "") -> "RoadMeta":
-        """The geometry of a configuration file (as ``neolane run --config`` reads it)."""
-        from neolane.settings import resolve
-
-        spec, opts = resolve.resolve(resolve.layer(resolve.load_toml(str(path))))
-        title = title or f"{opts.scenario} ({spec.incident.kind} incident), " \
-            f"{spec.demand.inflow:g} veh/h/lane, penetration {spec.demand.penetration:g} " \
-            f"({opts.model})"
-        return cls.from_spec(spec, title, source=f"config {Path(path).name}")
 
     @classmethod
     def infer(cls, fcd: dict, title: str = "") -> "RoadMeta":

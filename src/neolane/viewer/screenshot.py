@@ -23,17 +23,14 @@ SECTION = (1150.0, 1950.0)
 def simulate_page(out: Path) -> Path:
     """The README run's viewer page, written to ``out``."""
     from neolane import engine
-    from neolane.cli import build_parser, settings_from_args
+    from neolane.outputs import run_title
     from neolane.settings import resolve
     from neolane.viewer import view_recording
 
-    args = build_parser().parse_args(["run", "mandatory", "--penetration", "0.2",
-                                      "--model", "neo"])
-    spec, opts = resolve.resolve(settings_from_args(args))
+    spec, opts = resolve.resolve(resolve.layer({"scenario": "mandatory", "penetration": 0.2,
+                                                "model": "neo"}))
     rec = engine.simulate_recorded(spec, opts.seed, round(opts.record_every / spec.sim.dt))
-    title = (f"mandatory ({spec.incident.kind} incident), {spec.demand.inflow:g} veh/h/lane, "
-             f"penetration {spec.demand.penetration:g} ({opts.model}), seed {opts.seed}")
-    return view_recording(rec, spec, out, title)
+    return view_recording(rec, spec, out, run_title(spec, opts.scenario, opts.model, opts.seed))
 
 
 def screenshot(page_path: Path, png: Path, time: float = TIME,
