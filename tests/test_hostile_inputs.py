@@ -352,7 +352,7 @@ def reliability_page(outcomes: list[Outcome]) -> str:
         "GiB are refused before simulating, with the size they would need.",
         "- result stores: only neolane stores are opened (by the file's header, then its `runs` "
         "table); a store written before a setting existed that, at its default, reproduces the "
-        "runs before it (`experiments.grid.UNKEYED_AT_DEFAULT`: `idm.v0_spread`) is not "
+        "runs before it (`runs.grid.UNKEYED_AT_DEFAULT`: `idm.v0_spread`) is not "
         "refused: a sweep adds the column (one transaction: an interruption leaves the store "
         "as it was), a reader sees it through a temporary view and changes nothing "
         "(`tests/test_hostile_store.py`); reading is read-only, DuckDB's extension "

@@ -27,7 +27,7 @@ the main road are the lane positions plus the edge offsets of ``main_edges`` (ro
 ramp edge are dropped: the vehicle has left the highway).
 
 Engine side: ``engine.simulate_recorded(spec, seed, record_every=1)`` on the spec of
-``experiments.grid.make_run(point, seed)``, point = the case's settings (humans only) plus
+``runs.grid.make_run(point, seed)``, point = the case's settings (humans only) plus
 ``{"preset": NAME}`` for each ``--preset`` (when ``make_run`` rejects "preset" the point is
 run without it and a note is printed).
 
@@ -93,7 +93,7 @@ LC_KEYS = ("time", "id", "from", "to", "pos")
 
 
 def base_point(scenario: str, incident: str, inflow: float, horizon: float | None) -> dict:
-    """The settings of a case (humans only), as ``experiments.grid.make_run`` takes them."""
+    """The settings of a case (humans only), as ``runs.grid.make_run`` takes them."""
     point = {"scenario": scenario, "incident": incident, "inflow": float(inflow),
              "model": "human", "penetration": 0.0}
     if horizon is not None:

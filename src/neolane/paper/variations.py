@@ -4,9 +4,9 @@ time, each row checked with the reproduction's verdict rules (report.findings).
 A :class:`Variation` changes some settings at the points of a Design (all points, or only
 those whose runs NEO drives); a point it does not change is the preset's own run, with the
 same key, so it is simulated once and shared by every row. Ablations (paper.ablations)
-change NEO's weights; the sensitivity study (paper.sensitivity) changes
-the choices the paper leaves open. A row is read on the runs it names only, so its
-baselines are the human-only runs under the same settings (the pairing of paper/experiments.py).
+change NEO's weights; the sensitivity study (paper.sensitivity) changes the choices the
+paper leaves open. A row is read on the runs it names only, so its baselines are the
+human-only runs under the same settings (the pairing of the paper's experiments).
 """
 
 from __future__ import annotations
