@@ -36,11 +36,11 @@ def incident(kind: str, speed: float) -> Incident:
     """The paper's incident vehicle of a kind ('stopped', 'slow' at ``speed`` [m/s],
     'none')."""
     if kind == "stopped":
-        return Incident("stopped", lane=0, pos=STOPPED_POS, speed=0.0)
+        return Incident("stopped", lane=0, pos=STOPPED_POS)
     if kind == "slow":
         return Incident("slow", lane=0, pos=SLOW_POS, speed=speed)
     if kind == "none":
-        return Incident("none", lane=0, pos=0.0, speed=0.0)
+        return Incident("none", lane=0, pos=0.0)
     raise ParamError(f"incident: must be one of stopped, slow, none, got {kind!r}")
 
 

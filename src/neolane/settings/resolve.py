@@ -146,7 +146,7 @@ def apply(spec: RunSpec, flat: dict) -> RunSpec:
         section, _, field = key.partition(".")
         if section != "run":
             changes.setdefault(section, {})[field] = value
-    sections = {name: dataclasses.replace(getattr(spec, name), **fields)
+    sections = {name: getattr(spec, name).replace(**fields)
                 for name, fields in changes.items()}
     return dataclasses.replace(spec, **sections)
 

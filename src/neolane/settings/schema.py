@@ -166,18 +166,50 @@ def builtin_type(value) -> type:
 
 class Section:
     """Base of the frozen section dataclasses: validates every field against its
-    declaration at construction; ``constraints`` adds the checks across fields."""
+    declaration at construction; ``constraints`` adds the checks across fields.
+
+    A follower (a field of FOLLOWERS) left at None takes a value computed from the field
+    it follows (``follow``; by the RunSpec when that field is in another section), so
+    setting the other field alone never breaks a check between the two. The resolved
+    value is the field's value (run keys, the store, the compiled record see it); the
+    section remembers the field as unset, and :meth:`replace` keeps it following."""
 
     LABEL = ""
     """Prefix of the field names in messages (e.g. 'idm')."""
+    FOLLOWERS: tuple = ()
+    """Fields whose None means "follow another field" (resolved at construction)."""
 
     def __post_init__(self) -> None:
         for s in section_settings(type(self), self.LABEL):
             object.__setattr__(self, s.name, s.check(getattr(self, s.name), s.key))
+        unset = frozenset(n for n in self.FOLLOWERS if getattr(self, n) is None)
+        object.__setattr__(self, "_unset", unset)
+        for name, value in self.follow().items():
+            if name in unset:
+                object.__setattr__(self, name, value)
         self.constraints()
+
+    def follow(self) -> dict:
+        """The values of the followers that follow fields of this section (name -> value)."""
+        return {}
 
     def constraints(self) -> None:
         """Checks that involve several fields (ParamError when violated)."""
+
+    def is_unset(self, name: str) -> bool:
+        """The follower ``name`` was left to follow (its value is resolved, not given)."""
+        return name in self._unset
+
+    def replace(self, **changes) -> "Section":
+        """A copy with fields changed; followers left unset keep following."""
+        return dataclasses.replace(self, **{**dict.fromkeys(self._unset), **changes})
+
+    def resolved(self, **values) -> "Section":
+        """A copy with unset followers set to values resolved outside the section (by the
+        RunSpec); they stay unset."""
+        new = dataclasses.replace(self, **values)
+        object.__setattr__(new, "_unset", self._unset)
+        return new
 
 
 def section_settings(cls: type, section: str, aliases: tuple = ()) -> list[Setting]:

@@ -21,6 +21,20 @@ NOISE_SCALINGS = ("sqrt-dt", "per-step")
 """Scalings of the acceleration noise with the step; their index is the compiled code."""
 V0_TRUNCATION = 2.0
 """Desired-speed factors are redrawn beyond this many standard deviations (idm.v0_spread)."""
+B_SAFE_URGENT = 4.0
+"""lc.b_safe_urgent when unset and lc.b_safe is not larger [m/s2]."""
+SLOW_SPEED = 10.0
+"""incident.speed of a slow incident when unset [m/s] (the discretionary task's)."""
+HORIZON = 1200.0
+"""sim.horizon when unset [s] (rounded to whole steps of sim.dt)."""
+PERIOD = 1.0
+"""detection.period when unset [s] (rounded to whole steps of sim.dt)."""
+
+
+def whole_steps(value: float, dt: float) -> float:
+    """value [s] itself when it is a whole number of steps dt [s], else the nearest whole
+    number of steps (at least one; to 1e-9 s)."""
+    return value if is_multiple(value, dt) else round(max(1, round(value / dt)) * dt, 9)
 
 
 @dataclass(frozen=True)
@@ -130,15 +144,21 @@ class LaneChangeParams(Section):
     merge_decel: float = setting(
         2.0, "m/s2", "largest deceleration of that speed adaptation", range="(0, 10]",
         compiled=True)
-    b_safe_urgent: float = setting(
-        4.0, "m/s2", "b_safe a routed vehicle accepts at its failure point, rising linearly "
-        "from b_safe at merge_distance before it", range="(0, 20]", compiled=True)
+    b_safe_urgent: float | None = setting(
+        None, "m/s2", "b_safe a routed vehicle accepts at its failure point, rising linearly "
+        "from b_safe at merge_distance before it (none: the larger of b_safe and 4 m/s2; "
+        "at least b_safe when merging is on)", type=float, range="(0, 20]", compiled=True)
     yield_decel: float = setting(
         0.0, "m/s2", "the target-lane follower of a blocked routed vehicle slows at most this "
         "much to let it in (0: no cooperation)", range="[0, 10]", compiled=True)
 
+    FOLLOWERS = ("b_safe_urgent",)
+
+    def follow(self) -> dict:
+        return {"b_safe_urgent": max(self.b_safe, B_SAFE_URGENT)}
+
     def constraints(self) -> None:
-        if self.b_safe_urgent < self.b_safe:
+        if self.merge_distance > 0.0 and self.b_safe_urgent < self.b_safe:
             raise ParamError(f"lc.b_safe_urgent: must be >= lc.b_safe = {self.b_safe:g}, "
                              f"got {self.b_safe_urgent:g}")
 
@@ -194,8 +214,14 @@ class Incident(Section):
     lane: int = setting(0, "", "its lane", range="[0, 15]", compiled=True)
     pos: float = setting(1500.0, "m", "its (initial) position", range="[0, 1e6]",
                          compiled=True)
-    speed: float = setting(0.0, "m/s", "desired speed of a slow incident", range="[0, 100]",
-                           compiled=True)
+    speed: float | None = setting(
+        None, "m/s", "desired speed of a slow incident (none: 10 m/s for a slow incident, "
+        "else 0)", type=float, range="[0, 100]", compiled=True)
+
+    FOLLOWERS = ("speed",)
+
+    def follow(self) -> dict:
+        return {"speed": SLOW_SPEED if self.kind == "slow" else 0.0}
 
     def constraints(self) -> None:
         if self.kind == "slow" and self.speed <= 0.0:
@@ -211,8 +237,10 @@ class Detection(Section):
                              range="[0, 1e4]", compiled=True)
     sigma_v: float = setting(0.0, "m/s", "std of the broadcast noise on each v_avg",
                              range="[0, 100]", compiled=True)
-    period: float = setting(1.0, "s", "broadcast update period (noise redrawn each update)",
-                            range="(0, 600]", compiled=True)
+    period: float | None = setting(
+        None, "s", "broadcast update period (noise redrawn each update), a whole number of "
+        "steps sim.dt where a class reads the broadcast (none: 1 s, or the nearest whole "
+        "number of steps)", type=float, range="(0, 600]", compiled=True)
     window: float = setting(50.0, "m", "half-width of the speed-averaging window around x_t",
                             range="(0, 1e4]", compiled=True)
     queue_speed: float = setting(16.0, "m/s", "a vehicle is in the queue when slower than "
@@ -220,15 +248,20 @@ class Detection(Section):
     queue_gap: float = setting(40.0, "m", "... and closer than this to the vehicle ahead",
                                range="(0, 1e4]", compiled=True)
 
+    FOLLOWERS = ("period",)
+    """period follows sim.dt (resolved by the RunSpec)."""
+
 
 @dataclass(frozen=True)
 class SimParams(Section):
     """Time stepping."""
 
     LABEL = "sim"
-    dt: float = setting(0.25, "s", "time step", range="(0, 10]", compiled=True)
-    horizon: float = setting(1200.0, "s", "simulated time (a slow incident leaving the road "
-                             "ends the run earlier)", range="(0, 1e6]")
+    dt: float = setting(0.25, "s", "time step", range="[0.001, 10]", compiled=True)
+    horizon: float | None = setting(
+        None, "s", "simulated time, a whole number of steps dt (a slow incident leaving the "
+        "road ends the run earlier; none: 1200 s, or the nearest whole number of steps)",
+        type=float, range="(0, 1e6]")
     stop_when_incident_exits: bool = setting(
         True, "", "end the run when a slow incident vehicle reaches the end of the road",
         compiled=True)
@@ -237,6 +270,11 @@ class SimParams(Section):
         "vehicle has left by the ramp or failed (uncensored failure counts; other metrics "
         "stay those of the run)")
     drain_cap: float = setting(1800.0, "s", "longest drain", range="(0, 1e5]")
+
+    FOLLOWERS = ("horizon",)
+
+    def follow(self) -> dict:
+        return {"horizon": whole_steps(HORIZON, self.dt)}
 
     def constraints(self) -> None:
         if self.horizon / self.dt > 5e7:
@@ -272,6 +310,9 @@ class RunSpec:
     sim: SimParams = section(SimParams, aliases=("dt", "horizon"))
 
     def __post_init__(self) -> None:
+        if self.detection.is_unset("period"):
+            object.__setattr__(self, "detection", self.detection.resolved(
+                period=whole_steps(PERIOD, self.sim.dt)))
         inc = self.incident
         if inc.kind != "none":
             if inc.lane >= self.road.n_lanes:
@@ -280,7 +321,7 @@ class RunSpec:
             if inc.pos >= self.road.length:
                 raise ParamError(f"incident.pos: must be in [0, {self.road.length:g}), "
                                  f"got {inc.pos:g}")
-        if not is_multiple(self.detection.period, self.sim.dt):
+        if self.reads_broadcast and not is_multiple(self.detection.period, self.sim.dt):
             raise ParamError(f"detection.period: must be a whole number of steps dt = "
                              f"{self.sim.dt:g} s, got {self.detection.period:g} s")
         if self.demand.routed_share > 0 and self.road.ramp_pos is None:
