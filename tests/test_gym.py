@@ -168,6 +168,77 @@ def test_gymnasium_check_env():
     check_env(LaneChangeEnv("mandatory", max_agents=32, horizon=20.0), skip_render_check=True)
 
 
+REGISTERED = {"scenario": "mandatory", "preset": "realistic", "penetration": 0.3,
+              "horizon": 20.0, "lc.x_safe": 150.0, "cav": {"lambda_p": 0.5}}
+
+
+def test_registered_env_takes_every_run_setting_as_keyword():
+    import gymnasium as gym
+
+    from neolane.gym.registration import ENV_ID
+    from neolane.settings import resolve
+
+    env = gym.make(ENV_ID, max_agents=32, **REGISTERED)
+    want = resolve.resolve(resolve.layer({"model": "human", **REGISTERED}))[0]
+    assert env.unwrapped.run_spec == want and want.lc.merge_distance == 300.0  # realistic
+    assert env.spec.id == ENV_ID and env.spec.kwargs["lc.x_safe"] == 150.0
+    with pytest.raises(ParamError, match=r"^seeds: not an option here \(allowed: scenario, "):
+        gym.make(ENV_ID, seeds=3)
+
+
+def test_registered_env_passes_check_env_through_gym_make():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    from neolane.gym.registration import ENV_ID
+
+    check_env(gym.make(ENV_ID, max_agents=32, horizon=20.0).unwrapped, skip_render_check=True)
+    with pytest.warns(UserWarning, match="different from the unwrapped version"):
+        check_env(gym.make(ENV_ID, max_agents=32, horizon=20.0), skip_render_check=True)
+
+
+@pytest.mark.parametrize("mode", [None, "vector_entry_point", "sync"])
+def test_make_vec_steps_the_registered_env(mode):
+    import gymnasium as gym
+
+    from neolane.gym.registration import ENV_ID
+
+    envs = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode=mode, max_agents=8,
+                        horizon=10.0, penetration=0.5, **{"idm.T": 1.4})
+    assert isinstance(envs, LaneChangeVectorEnv) == (mode != "sync")
+    obs, _ = envs.reset(seed=2)
+    assert obs.shape == (3, 8, O.N_FEATURES) and envs.num_envs == 3
+    for _ in range(5):
+        obs, reward, terminated, truncated, _ = envs.step(envs.action_space.sample())
+    assert reward.shape == (3,) and not (terminated | truncated).any()
+    assert envs.spec.kwargs["idm.T"] == 1.4
+    envs.close()
+
+
+def test_registration_needs_no_gymnasium_at_import_neolane_and_no_import_in_the_id():
+    import subprocess
+    import sys
+
+    code = ("import sys, neolane, neolane.settings, neolane.engine; "
+            "assert 'gymnasium' not in sys.modules; "
+            "import gymnasium as gym; assert 'neolane/LaneChange-v0' not in gym.registry; "
+            "env = gym.make('neolane.gym:neolane/LaneChange-v0', horizon=5.0); "
+            "print(type(env.unwrapped).__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "LaneChangeEnv"
+
+
+def test_register_envs_again_is_nothing():
+    import gymnasium as gym
+
+    from neolane.gym.registration import ENV_ID, register_envs
+
+    spec = gym.spec(ENV_ID)
+    register_envs()
+    assert gym.spec(ENV_ID) is spec
+
+
 def test_pettingzoo_parallel_api():
     from pettingzoo.test import parallel_api_test
 

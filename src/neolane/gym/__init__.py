@@ -9,10 +9,15 @@ physics the engine's (docs/gym.md).
   ``neo`` runs;
 - ``RunBatch``: the stepping API under them (no Gymnasium needed).
 
-Needs the ``rl`` extra (``pip install 'neolane[rl]'``) for the environments.
+Needs the ``rl`` extra (``pip install 'neolane[rl]'``) for the environments. Importing this
+package registers ``neolane/LaneChange-v0`` with Gymnasium when it is installed
+(gym.registration).
 """
 
 from neolane.gym.batch import RunBatch
+from neolane.gym.registration import register_envs
+
+register_envs()
 
 __all__ = ["RunBatch", "LaneChangeEnv", "LaneChangeVectorEnv", "LaneChangeParallelEnv",
            "MOBILPolicy", "NEOPolicy", "MeanSpeedReward"]

@@ -10,13 +10,16 @@ from neolane.settings import RunSpec
 
 def make_spec(scenario: str, incident: str | None, model: str, spec: RunSpec | None,
               settings: dict) -> RunSpec:
-    """``spec`` if given, else scenarios.build(scenario, incident, model, **settings); the
-    CAV class's model is what CAVs beyond max_agents follow."""
+    """``spec`` if given, else the spec of ``scenario``, ``incident``, ``model`` and
+    ``settings`` as a sweep point resolves them (the option ``preset``, then any setting by
+    option name or ``"section.name"``); the CAV class's model is what CAVs beyond
+    max_agents follow."""
     if spec is not None:
         return spec
-    from neolane import scenarios
+    from neolane.settings.resolve import SWEEP_OPTIONS, layer, resolve
 
-    return scenarios.build(scenario, incident, model=model, **settings)
+    point = {"scenario": scenario, "incident": incident, "model": model, **settings}
+    return resolve(layer(point, allowed_options=SWEEP_OPTIONS))[0]
 
 
 def row_space(spec: RunSpec, view: float):

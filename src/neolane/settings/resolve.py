@@ -51,8 +51,12 @@ def layer(updates: dict, allowed_options=None) -> dict:
 
 def _put(out: dict, key: str, value, allowed_options, label: str | None = None) -> None:
     s = BY_KEY.get(key)
-    if s is None or (s.section == "run" and allowed_options is not None
-                     and s.name not in allowed_options):
+    if s is not None and s.section == "run" and allowed_options is not None \
+            and s.name not in allowed_options:
+        raise ParamError(f"{label or key}: not an option here (allowed: "
+                         f"{', '.join(allowed_options) or 'no run option'}, and the tables "
+                         f"{', '.join(SECTIONS)})")
+    if s is None:
         section = key.partition(".")[0]
         if section not in SECTIONS:
             raise ParamError(f"{key}: unknown field (sections: {', '.join(SECTIONS)})")
