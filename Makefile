@@ -43,8 +43,25 @@ demo: $(VENV)/.installed
 	@echo "demo outputs: out/reproduction/report.md and its figures (fig1..fig4 .png/.svg),"
 	@echo "  out/demo_time_space.png, out/demo_fcd.csv, out/demo_fcd_lanechanges.csv"
 
+# the parity, property and SUMO-adapter tests again with numba's bounds checks on (an index
+# out of bounds raises IndexError instead of reading or writing past an array); numba's cache
+# does not key on the bounds checks, so they compile into their own cache folder
+BOUNDSCHECK_CACHE := .numba-boundscheck
+BOUNDSCHECK_TESTS := tests/test_properties.py \
+	"tests/test_reference_parity.py::test_stopped_incident[1-0.2]" \
+	tests/test_reference_parity.py::test_off_ramp_routed_vehicles \
+	"tests/test_reference_parity.py::test_neo_cavs_with_detection_noise[stopped-near-ramp]" \
+	"tests/test_reference_parity.py::test_four_lanes_polite_humans_and_other_delta[11]" \
+	"tests/test_reference_parity.py::test_keep_right_model[cavs-neo-ramp-1]" \
+	"tests/test_lane_change_options.py::test_engine_equals_reference_with_every_option_on[1]" \
+	tests/test_sumo.py::test_decide_lane_changes_without_sumo \
+	tests/test_sumo.py::test_run_sumo_shape_and_metrics \
+	tests/test_sumo.py::test_failures_for_routed_vehicles_that_cannot_reach_lane_0
+
 test: $(VENV)/.installed-dev browser
 	$(BIN)/python -m pytest
+	NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=$(BOUNDSCHECK_CACHE) $(BIN)/python -m pytest -q \
+		$(BOUNDSCHECK_TESTS)
 
 bench: $(VENV)/.installed-dev
 	$(BIN)/python -m benchmarks.engine_throughput
@@ -54,4 +71,4 @@ bench: $(VENV)/.installed-dev
 	$(BIN)/python -m benchmarks.reproduction
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .hypothesis
+	rm -rf $(VENV) out .pytest_cache .hypothesis $(BOUNDSCHECK_CACHE)
