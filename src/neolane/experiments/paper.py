@@ -19,7 +19,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
-from neolane.experiments.grid import Run, make_run, unique
+from neolane.experiments.grid import Run, expand, unique
 from neolane.metrics import mean_ci
 from neolane.stats import pooled_proportion
 
@@ -124,14 +124,16 @@ def points(experiment: str, design: Design = FULL) -> list[dict]:
 def runs(experiments=tuple(EXPERIMENTS), n_runs: int = 100, horizon: float | None = None,
          preset: str = "paper", design: Design = FULL) -> list[Run]:
     """Every run of the given experiments under a preset (settings/presets), seeds
-    0..n_runs-1, without duplicates."""
+    0..n_runs-1, without duplicates; each point is resolved once (its runs share its
+    spec)."""
+    seeds = list(range(n_runs))
     out = []
     for e in experiments:
         for pt in points(e, design):
             pt = {**pt, "preset": preset}
             if horizon is not None:
                 pt = {**pt, "horizon": horizon}
-            out += [make_run(pt, seed) for seed in range(n_runs)]
+            out += expand(pt, {}, seeds)
     return unique(out)
 
 
