@@ -16,7 +16,7 @@ import numpy as np
 from neolane import __version__
 from neolane.errors import ClusterError, one_line
 from neolane.experiments.grid import Run
-from neolane.experiments.store import Store, row
+from neolane.experiments.store import Store, row, spec_columns
 from neolane.settings import ParamError
 
 ENGINE = "neolane-numba"
@@ -53,12 +53,21 @@ def simulate_batch(specs: list, seeds: list[int]) -> tuple[np.ndarray, float]:
     return raw, time.perf_counter() - t0
 
 
-def _rows(batch: list[Run], raw: np.ndarray, wall: float) -> list[dict]:
+def _rows(batch: list[Run], raw: np.ndarray, wall: float, points: dict) -> list[dict]:
+    """Store rows of a finished batch; ``points``: (id of spec, id of labels) -> their
+    spec_columns, filled as points come (the runs of a point share both objects)."""
     from neolane.metrics import run_metrics
 
     per_run = wall / len(batch)
-    return [row(r, run_metrics(raw_row, r.spec.road.n_lanes), __version__, ENGINE, per_run)
-            for r, raw_row in zip(batch, raw)]
+    out = []
+    for r, raw_row in zip(batch, raw):
+        point = (id(r.spec), id(r.labels))
+        cols = points.get(point)
+        if cols is None:
+            cols = points[point] = spec_columns(r)
+        out.append(row(r, run_metrics(raw_row, r.spec.road.n_lanes), __version__, ENGINE,
+                       per_run, cols))
+    return out
 
 
 def batch_sizes(total: int, size: int, first: int) -> list[int]:
@@ -117,9 +126,10 @@ def execute(runs: list[Run], store: Store, jobs: int | None = None, ray_address:
     bar = tqdm(total=len(runs), initial=len(runs) - len(pending), unit="run",
                desc="runs", disable=not progress, smoothing=0.1)
     finished = 0
+    points = {}
     try:
         for batch, raw, wall in results:
-            store.insert(_rows(batch, raw, wall))
+            store.insert(_rows(batch, raw, wall, points))
             finished += len(batch)
             bar.update(len(batch))
     except KeyboardInterrupt:

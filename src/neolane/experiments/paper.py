@@ -19,6 +19,8 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
+import numpy as np
+
 from neolane.experiments.grid import Run, expand, unique
 from neolane.metrics import mean_ci
 from neolane.stats import pooled_proportion
@@ -139,46 +141,71 @@ def runs(experiments=tuple(EXPERIMENTS), n_runs: int = 100, horizon: float | Non
 
 # --- analysis -----------------------------------------------------------------------------
 
-def _rows(table: dict) -> list[dict]:
-    names = list(table)
-    return [dict(zip(names, vals)) for vals in zip(*(table[n] for n in names))]
-
-
-def _group(row):
-    return (row["model"], row["lambda_p"], row["sigma_x"], row["sigma_v"], row["scenario"])
-
-
-def _is(row, model):
-    return row["model"] == model["model"] and row["lambda_p"] == model.get("lambda_p", 0.0)
+GROUP = ("model", "lambda_p", "sigma_x", "sigma_v", "scenario")
+"""Columns of a group of runs: a model under a broadcast noise in a scenario."""
+PAIR = ("scenario", "incident", "inflow", "penetration", "seed")
+"""Columns a run shares with its baseline run."""
+READ = (*dict.fromkeys(GROUP + PAIR), *(f"avg_speed_{g}" for g in ("all", "human", "cav")),
+        *(f"{m}_{g}" for m in ("failures", "exited_ramp") for g in ("all", "human", "cav")))
+"""Columns a Results reads when made (those of the figures and findings, where the table
+has them); any other column is read when a selection first names it."""
 
 
 class Results:
-    """The stored runs, indexed for the paired comparisons of the figures."""
+    """The stored runs, indexed for the paired comparisons of the figures.
 
-    def __init__(self, table: dict):
-        self.rows = _rows(table)
-        self.base = {}
-        self.groups = {}
-        for r in self.rows:
-            self.groups.setdefault(_group(r), []).append(r)
-            if _is(r, BASELINE):
-                self.base[(r["scenario"], r["incident"], r["inflow"], r["penetration"],
-                           r["seed"])] = r
+    ``table``: column -> values of every run (a Store.table, whose columns are read from the
+    store as needed, or a dict of lists; None or NaN is a missing value). A point's runs are
+    taken by group (GROUP, in the order the groups first appear), then in the table's order:
+    the order each seed's values are summed in."""
 
-    def select(self, model, **where) -> list[dict]:
-        """Runs of a model matching ``where`` (noise-free unless sigma_x/sigma_v given)."""
-        where.setdefault("sigma_x", 0.0)
-        where.setdefault("sigma_v", 0.0)
-        out = []
-        for key, rows in self.groups.items():
-            if key[:2] != (model["model"], model.get("lambda_p", 0.0)):
-                continue
-            if key[2] != where["sigma_x"] or key[3] != where["sigma_v"]:
-                continue
-            if "scenario" in where and key[4] != where["scenario"]:
-                continue
-            out += [r for r in rows if all(r[k] == v for k, v in where.items())]
-        return out
+    def __init__(self, table):
+        self._table = table
+        self._cols = {}
+        self._load([n for n in READ if n in table])
+        groups = {}
+        for i, g in enumerate(zip(*(self._col(c).tolist() for c in GROUP))):
+            groups.setdefault(g, []).append(i)
+        self._groups = {g: np.array(ix, dtype=np.int64) for g, ix in groups.items()}
+        pairs = list(zip(*(self._col(c).tolist() for c in PAIR)))
+        is_base = (self._col("model") == BASELINE["model"]) & \
+            (self._col("lambda_p") == BASELINE["lambda_p"])
+        base = {}
+        for i in np.flatnonzero(is_base).tolist():  # the last of equal pairs, as stored
+            base[pairs[i]] = i
+        self._base = np.array([base.get(p, -1) for p in pairs], dtype=np.int64)
+
+    def __len__(self) -> int:
+        """Number of runs."""
+        return len(self._base)
+
+    def _load(self, names) -> None:
+        missing = [n for n in names if n not in self._cols]
+        if not missing:
+            return
+        if hasattr(self._table, "arrays"):  # a Store.table: the columns in one query
+            self._cols.update(self._table.arrays(missing))
+        else:
+            self._cols.update({n: _array(self._table[n]) for n in missing})
+
+    def _col(self, name: str) -> np.ndarray:
+        self._load([name])
+        return self._cols[name]
+
+    def _runs(self, model, where: dict) -> np.ndarray:
+        """Indices of the runs of a model matching ``where`` (noise-free unless sigma_x /
+        sigma_v given), in summation order (see Results)."""
+        where = {"sigma_x": 0.0, "sigma_v": 0.0, **where}
+        head = (model["model"], model.get("lambda_p", 0.0), where["sigma_x"], where["sigma_v"])
+        parts = [ix for g, ix in self._groups.items()
+                 if g[:4] == head and ("scenario" not in where or g[4] == where["scenario"])]
+        if not parts:
+            return np.empty(0, dtype=np.int64)
+        idx = np.concatenate(parts)
+        keep = np.ones(len(idx), dtype=bool)
+        for k, v in where.items():
+            keep &= self._col(k)[idx] == v
+        return idx[keep]
 
     def gains(self, model, metric: str, **where) -> dict:
         """Paired gain [%] of ``metric`` over the baseline: mean, low, high, n (seeds).
@@ -187,23 +214,21 @@ class Results:
         incidents, penetrations): runs of one seed share their random inputs across
         strata, so the independent replicates are the seeds, not the runs.
         """
-        per_seed = {}
-        for r in self.select(model, **where):
-            b = self.base.get((r["scenario"], r["incident"], r["inflow"], r["penetration"],
-                               r["seed"]))
-            if b is not None and r[metric] is not None and b[metric]:
-                per_seed.setdefault(r["seed"], []).append(
-                    100.0 * (r[metric] - b[metric]) / b[metric])
-        return _over_seeds({s: sum(v) / len(v) for s, v in per_seed.items()})
+        idx = self._runs(model, where)
+        values, base = self._col(metric), self._base[idx]
+        v = values[idx]
+        b = np.where(base >= 0, values[base], np.nan)
+        ok = ~np.isnan(v) & ~np.isnan(b) & (b != 0.0)
+        gain = 100.0 * (v[ok] - b[ok]) / b[ok]
+        return _over_seeds(_seed_means(self._col("seed")[idx][ok], gain))
 
     def level(self, model, metric: str, **where) -> dict:
         """Mean and 95% interval of a metric: per-seed means over the pooled strata, then
         the t-interval over seeds."""
-        per_seed = {}
-        for r in self.select(model, **where):
-            if r[metric] is not None:
-                per_seed.setdefault(r["seed"], []).append(r[metric])
-        return _over_seeds({s: sum(v) / len(v) for s, v in per_seed.items()})
+        idx = self._runs(model, where)
+        v = self._col(metric)[idx]
+        ok = ~np.isnan(v)
+        return _over_seeds(_seed_means(self._col("seed")[idx][ok], v[ok]))
 
     def failure_rate(self, model, group: str, **where) -> dict:
         """Off-ramp failure rate of a vehicle group ('all', 'human', 'cav'): the ratio of
@@ -211,14 +236,42 @@ class Results:
         weighs the same), with the Wilson interval at the effective size of the counts
         clustered by seed (neolane.stats.pooled_proportion); n: seeds with routed
         vehicles resolved."""
-        fails, done = {}, {}
-        for r in self.select(model, **where):
-            f, e = r[f"failures_{group}"], r[f"exited_ramp_{group}"]
-            fails[r["seed"]] = fails.get(r["seed"], 0.0) + f
-            done[r["seed"]] = done.get(r["seed"], 0.0) + f + e
-        return pooled_proportion([fails[s] for s in fails], [done[s] for s in fails])._asdict()
+        idx = self._runs(model, where)
+        f = self._col(f"failures_{group}")[idx]
+        e = self._col(f"exited_ramp_{group}")[idx]
+        seed, order = _seeds(self._col("seed")[idx])
+        fails = np.bincount(seed, weights=f, minlength=len(order))
+        # each seed's failures + ramp exits summed run by run, failures first
+        done = np.bincount(np.repeat(seed, 2), weights=np.column_stack([f, e]).ravel(),
+                           minlength=len(order))
+        return pooled_proportion(fails[order], done[order])._asdict()
 
 
-def _over_seeds(values: dict) -> dict:
-    mean, low, high, n = mean_ci(list(values.values()))
+def _array(values) -> np.ndarray:
+    """A column of a dict table as an array: numbers as floats (None: NaN)."""
+    a = np.asarray(values)
+    if a.dtype == object:
+        try:
+            return np.array(values, dtype=np.float64)
+        except (TypeError, ValueError):  # strings
+            return a
+    return a
+
+
+def _seeds(seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each value's seed as an index, and the seeds' indices in order of first appearance."""
+    _, first, inverse = np.unique(seeds, return_index=True, return_inverse=True)
+    return inverse.ravel(), np.argsort(first)
+
+
+def _seed_means(seeds: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Each seed's mean of ``values`` (summed in their order), seeds in order of first
+    appearance."""
+    seed, order = _seeds(seeds)
+    sums = np.bincount(seed, weights=values, minlength=len(order))
+    return (sums / np.bincount(seed, minlength=len(order)))[order]
+
+
+def _over_seeds(values: np.ndarray) -> dict:
+    mean, low, high, n = mean_ci(values)
     return {"mean": mean, "low": low, "high": high, "n": n}

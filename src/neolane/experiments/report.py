@@ -208,7 +208,7 @@ def _md_table(rows: list[list[str]]) -> str:
 def write(out: Path, res: Results, figures: dict, n_runs: int, wall: float) -> Path:
     """Write ``report.md`` in ``out``; figures: name -> (paths, table)."""
     lines = ["# neolane reproduction", "",
-             f"{n_runs} runs per point; {len(res.rows)} runs; this invocation took "
+             f"{n_runs} runs per point; {len(res)} runs; this invocation took "
              f"{wall:.0f} s of wall time.", "",
              "Gains are paired differences against the human-only baseline (same seed: same "
              "arrivals, lanes, routes and noise; common random numbers), in % of the "

@@ -14,7 +14,7 @@ Safety of what the user has:
 - A new store is created under a temporary name and renamed when its table exists, so a
   store path never holds a half-created database.
 - DuckDB's extension auto-install and auto-load are off (no network access, no extension
-  opening foreign formats).
+  opening foreign formats), and so is its progress bar (no output of its own).
 - No connection is held between operations: a sweep opens the file for each batch commit
   and closes it at once, so other processes can read the store (``neolane results
   export``) while it runs. Connections wait while another process holds the file's lock
@@ -28,6 +28,7 @@ import contextlib
 import json
 import os
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -190,6 +191,7 @@ class Store:
                                      f"{one_line(e)}") from None
                 raise StoreError(f"store: cannot open {self.path}: {one_line(e)}") from None
         try:
+            con.execute("SET enable_progress_bar = false")
             if read_only and self._missing:  # a reader of an older store (see Store)
                 table = f"{_quoted(self._catalog(con))}.main.runs"
                 self._run(con, f"CREATE TEMP VIEW runs AS SELECT "
@@ -292,12 +294,23 @@ class Store:
             with _wanted(con, keys) as where:
                 return self._run(con, f"SELECT count(*) FROM runs{where}").fetchone()[0]
 
-    def table(self, keys=None) -> dict:
+    def table(self, keys=None) -> "Table":
         """Columns of the rows (all, or those whose key is in ``keys``), as lists ordered by
-        key."""
+        key: a :class:`Table` of the rows stored now, reading a column when first asked."""
         with self._connect(read_only=True) as con, _wanted(con, keys) as where:
-            cur = self._run(con, f"SELECT * FROM runs{where} ORDER BY key")
-            names = [d[0] for d in cur.description]
+            found = [k for (k,) in self._run(
+                con, f"SELECT key FROM runs{where} ORDER BY key").fetchall()]
+        return Table(self, found)
+
+    def _read(self, keys: list[str], names: list[str], arrays: bool):
+        """Columns ``names`` of the rows of ``keys`` (sorted), in key order, in one query:
+        lists of values or, with ``arrays``, NumPy arrays (NULL as NaN in numbers, None in
+        strings)."""
+        select = ", ".join(_quoted(n) for n in names)
+        with self._connect(read_only=True) as con, _wanted(con, keys) as where:
+            cur = self._run(con, f"SELECT {select} FROM runs{where} ORDER BY key")
+            if arrays:
+                return {n: _filled(a) for n, a in cur.fetchnumpy().items()}
             rows = cur.fetchall()
         return {n: [r[j] for r in rows] for j, n in enumerate(names)}
 
@@ -389,6 +402,62 @@ class Store:
         self._written = True
 
 
+class Table(Mapping):
+    """Columns of stored rows (column name -> list of values, in key order), read from the
+    store when first asked for; every column holds the rows found when the Table was made
+    (stored rows never change). :meth:`arrays` reads columns as NumPy arrays in one query;
+    ``values()`` and ``items()`` read every column in one query."""
+
+    def __init__(self, store: Store, keys: list[str]):
+        self._store = store
+        self._keys = keys
+        self._lists = {"key": keys}
+
+    def __getitem__(self, name: str) -> list:
+        if name not in self._lists:
+            if name not in COLUMN_NAMES:
+                raise KeyError(name)
+            self._load([name])
+        return self._lists[name]
+
+    def __iter__(self):
+        return iter(COLUMN_NAMES)
+
+    def __contains__(self, name) -> bool:
+        return name in COLUMN_NAMES
+
+    def __len__(self) -> int:
+        return len(COLUMN_NAMES)
+
+    def values(self):
+        self._load(COLUMN_NAMES)
+        return super().values()
+
+    def items(self):
+        self._load(COLUMN_NAMES)
+        return super().items()
+
+    def _load(self, names) -> None:
+        missing = [n for n in names if n not in self._lists]
+        if missing:
+            self._lists.update(self._store._read(self._keys, missing, arrays=False))
+
+    def arrays(self, names) -> dict[str, np.ndarray]:
+        """Columns ``names`` as NumPy arrays (NULL: NaN in numbers, None in strings)."""
+        return self._store._read(self._keys, list(names), arrays=True)
+
+
+def _filled(a) -> np.ndarray:
+    """A fetched column without its mask: NaN (numbers) or None (strings) where NULL."""
+    mask = np.ma.getmaskarray(a)
+    out = np.ma.getdata(a)
+    if not mask.any():
+        return out
+    out = out.astype(object if out.dtype == object else np.float64)
+    out[mask] = None if out.dtype == object else np.nan
+    return out
+
+
 @contextlib.contextmanager
 def _wanted(con, keys):
     """A WHERE clause restricting to ``keys`` (registered as a table), or ''."""
@@ -448,14 +517,19 @@ def setting_values(spec) -> dict:
     return {s.column: getattr(getattr(spec, s.section), s.name) for s in SPEC_SETTINGS}
 
 
-def row(run, metrics: dict, version: str, engine: str, wall_time: float) -> dict:
-    """A store row of a finished run."""
-    r = {"key": run.key, "seed": run.seed, "spec": json.dumps(run.spec.to_dict(), sort_keys=True),
-         "version": version, "engine": engine, "wall_time": wall_time}
-    r.update(scenario=run.labels["scenario"], model=run.labels["model"],
-             preset=run.labels["preset"],
-             incident=run.spec.incident.kind)
-    r.update(setting_values(run.spec))
+def spec_columns(run) -> dict:
+    """The columns a run's labels and spec give: the same for every seed of a sweep point
+    (computed once per point by the executor)."""
+    return {"scenario": run.labels["scenario"], "model": run.labels["model"],
+            "preset": run.labels["preset"], "incident": run.spec.incident.kind,
+            "spec": json.dumps(run.spec.to_dict(), sort_keys=True), **setting_values(run.spec)}
+
+
+def row(run, metrics: dict, version: str, engine: str, wall_time: float,
+        spec_cols: dict | None = None) -> dict:
+    """A store row of a finished run; ``spec_cols``: its :func:`spec_columns`, when known."""
+    r = {"key": run.key, "seed": run.seed, "version": version, "engine": engine,
+         "wall_time": wall_time, **(spec_columns(run) if spec_cols is None else spec_cols)}
     for m in metric_names():
         v = metrics[m]
         r[m] = None if v != v else float(v)  # NaN -> NULL
