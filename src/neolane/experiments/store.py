@@ -504,7 +504,7 @@ def _column(values: list, sql_type: str) -> np.ndarray:
     """A NumPy column for DuckDB: floats with NaN for missing (stored as NULL), int64, or
     objects (strings, None)."""
     if sql_type == "DOUBLE":
-        return np.array([np.nan if v is None else v for v in values], dtype=np.float64)
+        return np.array(values, dtype=np.float64)  # None -> NaN
     if sql_type == "BIGINT":
         return np.array(values, dtype=np.int64)
     if sql_type == "BOOLEAN":
