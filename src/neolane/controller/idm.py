@@ -8,7 +8,7 @@ GAP_MIN = 0.01
 """Gaps below this [m] are evaluated at this value (keeps 1/gap finite)."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def free_term(v, v0, delta):
     """(v / v0) ** delta [-]; the common delta = 4 is computed without pow."""
     r = v / v0
@@ -18,7 +18,7 @@ def free_term(v, v0, delta):
     return r ** delta
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def idm_accel(gap, v, v_lead, v0, T, a, b, delta, s0):
     """IDM acceleration [m/s2] behind a leader.
 

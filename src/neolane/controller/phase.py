@@ -9,7 +9,8 @@ sentinel (x = +inf) and a back sentinel (x = -inf, v = 0).
 """
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload, typeof_impl
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 import math
@@ -45,6 +46,22 @@ IDM_DELTA = 4.0
 """IDM's usual exponent (the paper's): runs with it get decisions compiled with it as a
 constant, so that its power is two multiplications and no pow call is left in the loop (a
 call there, even never taken, cost 4% of the throughput: docs/performance.md, section 0g)."""
+
+
+class Path(int):
+    """A compilation of the lane-change phase (lane_change_on), passed to compiled code as
+    a constant of its own type: numba types a Path as an integer literal, so that each
+    value compiles a specialisation of its callers and only the run's path is compiled."""
+
+
+@typeof_impl.register(Path)
+def _typeof_path(val, c):
+    return types.IntegerLiteral(int(val))
+
+
+PAPER_PATH, MODEL_PATH, POLICY_PATH, ANY_PATH = (Path(k) for k in range(4))
+"""paper_phase, model_phase, policy_phase; ANY_PATH: lane_change_phase (each run's own,
+every path compiled)."""
 REACT_TO_STOPPED = 100.0
 """[m] a change away from a stopped leader this close is strategic: it accumulates no gain
 (LC2013's REACT_TO_STOPPED_DISTANCE)."""
@@ -116,24 +133,93 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
     made only when safe by the same criterion and re-checked like every decision
     (neolane.gym).
     """
-    if override.shape[0] > 0 or p.idm_delta != IDM_DELTA:
-        # a policy's requests (their own compilation: no cost without), or another IDM
-        # exponent (the same compilation, with pow and no requests: one compilation fewer,
-        # each costs about 40 s on the first run)
-        return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
-                                controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, models.local_incentive, all_weights,
-                                wish_hold, requested, p.idm_delta)
+    path = run_path(p, weights, override.shape[0] > 0)
+    if path == POLICY_PATH:
+        return policy_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                            controlled, t, bc, want, cands, out_id, out_from, out_reason,
+                            advice, wish, override)
+    if path == PAPER_PATH:
+        return paper_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                           controlled, t, bc, want, cands, out_id, out_from, out_reason,
+                           advice, wish, override)
+    return model_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                       controlled, t, bc, want, cands, out_id, out_from, out_reason, advice,
+                       wish, override)
+
+
+def lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                   controlled, t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
+                   override):
+    """lane_change_phase compiled for one path only (compiled code only): ``path`` a Path
+    constant (PAPER_PATH, MODEL_PATH, POLICY_PATH; ANY_PATH: lane_change_phase itself,
+    every path compiled and the run's chosen when it runs)."""
+    raise TypeError("lane_change_on: compiled code only")
+
+
+@overload(lane_change_on, inline="always", prefer_literal=True)
+def _lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                    controlled, t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
+                    override):
+    if isinstance(path, types.Omitted):
+        value = path.value
+    elif isinstance(path, types.IntegerLiteral):
+        value = path.literal_value
+    else:
+        return None  # a run-time path: refused (numba then reports the call untyped)
+    phase = {PAPER_PATH: paper_phase, MODEL_PATH: model_phase, POLICY_PATH: policy_phase,
+             ANY_PATH: lane_change_phase}[value]
+
+    def impl(path, p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
+             bc, want, cands, out_id, out_from, out_reason, advice, wish, override):
+        return phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled,
+                     t, bc, want, cands, out_id, out_from, out_reason, advice, wish, override)
+    return impl
+
+
+@njit(cache=True)
+def run_path(p, weights, policy):
+    """The path of the phase a run takes (a Path code): POLICY_PATH with a policy's
+    requests (``policy``) or another IDM exponent than IDM_DELTA (pow, no requests: one
+    compilation fewer, each costs about 40 s on the first run), PAPER_PATH for the paper's
+    model (paper_model), MODEL_PATH otherwise."""
+    if policy or p.idm_delta != IDM_DELTA:
+        return int(POLICY_PATH)
     if paper_model(p, weights):
-        # the paper's model: compiled with no model dispatch, no hold and the short tuple
-        return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
-                                controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                                advice, wish, override, mobil.local_incentive, paper_weights,
-                                no_hold, no_request, IDM_DELTA)
+        return int(PAPER_PATH)
+    return int(MODEL_PATH)
+
+
+@njit(cache=True)
+def paper_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
+                bc, want, cands, out_id, out_from, out_reason, advice, wish, override):
+    """The paper's model: compiled with no model dispatch, no hold, the short weight tuple
+    and IDM_DELTA, no requests (arguments: lane_change_phase)."""
+    return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                            controlled, t, bc, want, cands, out_id, out_from, out_reason,
+                            advice, wish, override, mobil.local_incentive, paper_weights,
+                            no_hold, no_request, IDM_DELTA)
+
+
+@njit(cache=True)
+def model_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
+                bc, want, cands, out_id, out_from, out_reason, advice, wish, override):
+    """Each class's model (models.local_incentive), the hold, every weight column and
+    IDM_DELTA, no requests (arguments: lane_change_phase)."""
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                             controlled, t, bc, want, cands, out_id, out_from, out_reason,
                             advice, wish, override, models.local_incentive, all_weights,
                             wish_hold, no_request, IDM_DELTA)
+
+
+@njit(cache=True)
+def policy_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
+                 bc, want, cands, out_id, out_from, out_reason, advice, wish, override):
+    """A policy's requests (requested; none when override is empty), each class's model,
+    the hold and the run's IDM exponent (with pow) (arguments: lane_change_phase)."""
+    return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
+                            controlled, t, bc, want, cands, out_id, out_from, out_reason,
+                            advice, wish, override, models.local_incentive, all_weights,
+                            wish_hold, requested, p.idm_delta)
 
 
 @njit(cache=True, inline="always")

@@ -15,11 +15,16 @@ import numpy as np
 
 from neolane.arrivals import Arrivals, schedule
 from neolane.controller.record import RUN_DTYPE, WEIGHT_COLUMNS, pack_run, pack_weights
+from neolane.engine.notice import before_call
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, N_CLASSES, N_METRICS
 from neolane.settings import RunSpec
 
 if TYPE_CHECKING:
     from neolane.detectors import Detectors
+
+COMPILE_SECONDS = 60
+"""About how long [s] the compilation of a batch or recorded run's kernel takes on an empty
+numba cache (2-core VM, one core; the notice's estimate: engine.notice)."""
 
 
 def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> np.ndarray:
@@ -44,6 +49,7 @@ def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> 
 
 
 def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
+    from neolane.controller.phase import Path, run_path
     from neolane.engine.kernel import run_batch
 
     if len(specs) != len(seeds):
@@ -67,9 +73,20 @@ def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
     for r, s in enumerate(specs):
         rp[r] = pack_run(s)
         cp[r] = pack_weights(s)
+    seeds = np.asarray(seeds, np.int64)
     out = np.zeros((n, N_METRICS))
-    run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, arr_v0, n_arr,
-              np.asarray(seeds, np.int64), out)
+    paths = np.array([run_path(rp[r], cp[r], False) for r in range(n)])
+    for path in np.unique(paths):  # one compiled call per path: only those run are compiled
+        rows = paths == path
+        whole = bool(rows.all())
+        part = out if whole else np.zeros((int(rows.sum()), N_METRICS))
+        args = tuple(a if whole else a[rows] for a in (rp, cp, arr_t, arr_lane, arr_cls,
+                                                       arr_route, arr_v0, n_arr, seeds))
+        args += (part, Path(path))
+        before_call(run_batch, args, "the engine", COMPILE_SECONDS)
+        run_batch(*args)
+        if not whole:
+            out[rows] = part
     return out
 
 
@@ -119,6 +136,7 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
                       detectors: "Detectors | None" = None) -> Recording:
     """Simulate one run and record every ``record_every`` steps (and at t = 0); with
     ``detectors`` (neolane.detectors.Detectors) also their accumulators."""
+    from neolane.controller.phase import Path, run_path
     from neolane.engine.kernel import simulate_run
 
     if record_every < 1:
@@ -131,9 +149,12 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
     lcl_n = np.zeros(1, np.int64)
     out = np.zeros(N_METRICS)
     det_x, det = detector_arrays(spec, detectors)
-    simulate_run(pack_run(spec)[()], pack_weights(spec), arr.times, arr.lanes, arr.classes,
-                 arr.routes, arr.desired_speeds, np.int64(seed), out, record_every, rec, rec_n,
-                 lcl, lcl_n, det_x, detectors.interval if detectors else 1.0, det)
+    p, w = pack_run(spec)[()], pack_weights(spec)
+    args = (p, w, arr.times, arr.lanes, arr.classes, arr.routes, arr.desired_speeds,
+            np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n, det_x,
+            detectors.interval if detectors else 1.0, det, Path(run_path(p, w, False)))
+    before_call(simulate_run, args, "the recorded run", COMPILE_SECONDS)
+    simulate_run(*args)
     fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
     lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))
     return Recording(fcd, lc, out, arr, detectors, det)

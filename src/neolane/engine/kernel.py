@@ -48,7 +48,7 @@ from neolane.codes import FAILED, INCIDENT, RAMP
 from neolane.controller.broadcast import BC_SPEEDS, update_broadcast
 from neolane.controller.idm import idm_accel
 from neolane.controller.insertion import insert_speed
-from neolane.controller.phase import TARGET_LANE, lane_change_phase
+from neolane.controller.phase import ANY_PATH, TARGET_LANE, lane_change_on
 from neolane.layout import (
     CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DISTANCE,
     DRAIN_VEH_STEPS, EARLY_CHANGES, EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES,
@@ -101,7 +101,7 @@ def state_at(b, r):
 
 @njit(cache=True)
 def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, arr_v0, seed, out, rec_every,
-                 rec, rec_n, lcl, lcl_n, det_x, det_interval, det):
+                 rec, rec_n, lcl, lcl_n, det_x, det_interval, det, path=ANY_PATH):
     """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
 
     p: the run record (controller.record); weights: the per-class matrix
@@ -123,6 +123,8 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, arr_v0, seed, 
     (front in [det_x[d], det_x[d] + length), the motion linear in the step) into the
     interval of the step's start. det_x and det None: no detectors (a specialisation
     compiled without the detector code: numba prunes ``if det is not None`` branches).
+    path: the lane-change phase's compilation (controller.phase.Path; the run's own,
+    phase.run_path: only it is compiled).
 
     Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
     sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
@@ -132,7 +134,8 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, arr_v0, seed, 
     s = new_state(p, arr_t.shape[0] + 1, out.shape[0])
     init_state(p, arr_cls, arr_route, arr_v0, seed, det_x, s)
     run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n,
-              det_x, det_interval, det, s, p.n_steps + p.drain_steps + 1, np.zeros(0, np.int64))
+              det_x, det_interval, det, s, p.n_steps + p.drain_steps + 1, np.zeros(0, np.int64),
+              path)
     finish_run(p, s, out)
 
 
@@ -215,10 +218,11 @@ def init_state(p, arr_cls, arr_route, arr_v0, seed, det_x, s):
 
 @njit(cache=True)
 def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n, det_x,
-              det_interval, det, s, n_run, override):
+              det_interval, det, s, n_run, override, path=ANY_PATH):
     """Advance the run in State s by up to n_run steps (fewer when it ends); returns True
     once the run has ended. Arguments as in simulate_run; override: the lane-change
-    phase's per-vehicle override (controller.phase; length 0: none)."""
+    phase's per-vehicle override (controller.phase; length 0: none), path its compilation
+    (controller.phase.lane_change_on)."""
     if s.ctr[CTR_DONE] != 0:
         return True
     x, v, v0s, acc, lane, cls, route = s.x, s.v, s.v0, s.acc, s.lane, s.cls, s.route
@@ -263,9 +267,9 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
             if p.use_bc:
                 update_broadcast(p, order, cnt, x, v, step, seed, bc)
             # decide, apply; then the applied changes' cooldowns, counts and log rows
-            n_lc = lane_change_phase(p, weights, order, cnt, x, v, v0s, lane, cls, route,
-                                     next_lc, controlled, t, bc, want, cands, lc_id, lc_from,
-                                     lc_reason, advice, wish, override)
+            n_lc = lane_change_on(path, p, weights, order, cnt, x, v, v0s, lane, cls, route,
+                                  next_lc, controlled, t, bc, want, cands, lc_id, lc_from,
+                                  lc_reason, advice, wish, override)
             for c in range(n_lc):
                 i = lc_id[c]
                 next_lc[i] = t + p.lc_cooldown
@@ -536,18 +540,20 @@ def routed_on_road(out):
 
 
 @njit(cache=True, parallel=True)
-def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, arr_v0, n_arr, seeds, out):
+def run_batch(rp, cp, arr_t, arr_lane, arr_cls, arr_route, arr_v0, n_arr, seeds, out, path):
     """Simulate runs r = 0..len(seeds)-1 in parallel; metrics into out[r, :].
 
     rp: run records [R]; cp: per-class matrices [R, classes, columns]; arr_*: arrival
     schedules [R, A] padded (simulate_run),
-    n_arr [R] their lengths; seeds: int64 [R]; out: float64 [R, N_METRICS], zeroed.
+    n_arr [R] their lengths; seeds: int64 [R]; out: float64 [R, N_METRICS], zeroed; path:
+    the lane-change phase's compilation every run takes (controller.phase.Path).
     """
     for r in prange(seeds.shape[0]):
         rec = np.zeros((0, 8))
         lcl = np.zeros((0, 6))
         counter = np.zeros(1, np.int64)
         n = n_arr[r]
+        # rec_every an int64, not the literal 0: the recorded runs' compilation, shared
         simulate_run(rp[r], cp[r], arr_t[r, :n], arr_lane[r, :n], arr_cls[r, :n],
-                     arr_route[r, :n], arr_v0[r, :n], seeds[r], out[r], 0, rec, counter, lcl,
-                     counter, None, 1.0, None)
+                     arr_route[r, :n], arr_v0[r, :n], seeds[r], out[r], np.int64(0), rec,
+                     counter, lcl, counter, None, 1.0, None, path)

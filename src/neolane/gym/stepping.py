@@ -15,7 +15,7 @@ from numba import njit, prange
 
 from neolane.codes import CAV, RAMP
 from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, update_broadcast
-from neolane.controller.phase import OVERRIDE_FREE, decisions, first_not_ahead
+from neolane.controller.phase import OVERRIDE_FREE, POLICY_PATH, decisions, first_not_ahead
 from neolane.engine.kernel import CTR_DONE, CTR_STEP, finish_run, init_state, run_steps, state_at
 from neolane.gym.observation import (
     BC_VALID as F_BC_VALID, DIRECTIONS, EXECUTED, EXISTS, FOLLOW_GAP, FOLLOW_SPEED,
@@ -137,7 +137,7 @@ def step_runs(rp, cp, arr_t, arr_lane, seeds, out, b, override, actions, which, 
         counter = np.zeros(1, np.int64)
         done[r] = run_steps(rp[r], cp[r], arr_t[r], arr_lane[r], seeds[r], out[r], 0,
                             np.zeros((0, 8)), counter, np.zeros((0, 6)), counter,
-                            None, 1.0, None, s, 1, ov)
+                            None, 1.0, None, s, 1, ov, POLICY_PATH)
         nl = rp[r].road_n_lanes
         for k in range(slots.shape[1]):
             outcome[r, k] = NONE
