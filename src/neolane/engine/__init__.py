@@ -15,16 +15,12 @@ import numpy as np
 
 from neolane.arrivals import Arrivals, schedule
 from neolane.controller.record import RUN_DTYPE, WEIGHT_COLUMNS, pack_run, pack_weights
-from neolane.engine.notice import before_call
+from neolane.engine.notice import ENGINE_SECONDS, before_call
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, N_CLASSES, N_METRICS
 from neolane.settings import RunSpec
 
 if TYPE_CHECKING:
     from neolane.detectors import Detectors
-
-COMPILE_SECONDS = 60
-"""About how long [s] the compilation of a batch or recorded run's kernel takes on an empty
-numba cache (2-core VM, one core; the notice's estimate: engine.notice)."""
 
 
 def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> np.ndarray:
@@ -83,7 +79,7 @@ def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
         args = tuple(a if whole else a[rows] for a in (rp, cp, arr_t, arr_lane, arr_cls,
                                                        arr_route, arr_v0, n_arr, seeds))
         args += (part, Path(path))
-        before_call(run_batch, args, "the engine", COMPILE_SECONDS)
+        before_call(run_batch, args, "the engine", ENGINE_SECONDS)
         run_batch(*args)
         if not whole:
             out[rows] = part
@@ -153,7 +149,7 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
     args = (p, w, arr.times, arr.lanes, arr.classes, arr.routes, arr.desired_speeds,
             np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n, det_x,
             detectors.interval if detectors else 1.0, det, Path(run_path(p, w, False)))
-    before_call(simulate_run, args, "the recorded run", COMPILE_SECONDS)
+    before_call(simulate_run, args, "the engine", ENGINE_SECONDS)
     simulate_run(*args)
     fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
     lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))

@@ -11,7 +11,13 @@ from __future__ import annotations
 
 import sys
 
+ENGINE_SECONDS = 60
+"""About how long [s] a run's kernel (engine.simulate, simulate_recorded: one lane-change
+path) compiles on an empty numba cache, on one core of a 2-core VM."""
+GYM_SECONDS = 60
+"""The same for the gym's batch functions (neolane.gym.stepping)."""
 _shown = False
+_checked: set = set()
 
 
 def will_compile(dispatcher, args: tuple) -> bool:
@@ -34,9 +40,14 @@ def will_compile(dispatcher, args: tuple) -> bool:
 def before_call(dispatcher, args: tuple, what: str, seconds: int) -> None:
     """Print ``neolane: compiling <what> (first run only, about <seconds> s) ...`` on
     stderr when this call of ``dispatcher`` will compile and nothing was announced yet
-    in this process; ``seconds``: the compile time on a 2-core VM, one core."""
+    in this process; ``seconds``: the compile time on a 2-core VM, one core. Only the
+    first call of each dispatcher in a process is checked (the check costs microseconds
+    per argument)."""
     global _shown
-    if _shown or not will_compile(dispatcher, args):
+    if _shown or dispatcher in _checked:
+        return
+    _checked.add(dispatcher)
+    if not will_compile(dispatcher, args):
         return
     _shown = True
     print(f"neolane: compiling {what} (first run only, about {seconds} s) ...",

@@ -18,6 +18,7 @@ import numpy as np
 from neolane.arrivals import schedule
 from neolane.controller.phase import OVERRIDE_FREE
 from neolane.controller.record import pack_run, pack_weights
+from neolane.engine.notice import GYM_SECONDS, before_call
 from neolane.gym import stepping
 from neolane.gym.observation import ACTIONS, N_FEATURES
 from neolane.layout import N_METRICS
@@ -134,6 +135,7 @@ class RunBatch:
         threads = numba.get_num_threads()
         numba.set_num_threads(max(1, min(threads, self.n_runs)))
         try:
+            before_call(compiled, args, "the gym's batch step", GYM_SECONDS)
             return compiled(*args)
         finally:
             numba.set_num_threads(threads)
