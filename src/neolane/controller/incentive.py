@@ -50,7 +50,7 @@ W_REALIGN = column("realign")
 SCOPE_ALL, SCOPE_INCIDENT_LANE = (DOWNSTREAM_SCOPES.index(s) for s in ("all", "incident-lane"))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def neo_terms(x, v, lane, target, routed, w, bc, road, idm):
     """(lambda_s', lambda_m * g_mandatory, lambda_d * g_downstream): the selfishness
     weight (annealed for routed vehicles) and NEO's two weighted terms [m/s2]."""
@@ -79,7 +79,7 @@ def neo_terms(x, v, lane, target, routed, w, bc, road, idm):
     return ls, term_m, term_d
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def in_scope(scope, lane, target, inc_lane):
     """The downstream term acts on the change lane -> target (settings: downstream_scope):
     every pair, pairs with the incident lane, or only changes out of it."""
@@ -90,7 +90,7 @@ def in_scope(scope, lane, target, inc_lane):
     return lane == inc_lane
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def dominant_reason(term_s, term_m, term_d):
     """The lane-change reason: the weighted term of largest magnitude (speed on ties)."""
     if abs(term_m) > abs(term_s) and abs(term_m) >= abs(term_d):

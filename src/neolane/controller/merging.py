@@ -31,7 +31,7 @@ def merging_road(road, routed, lane, x, fail_pos, merge_distance, b_safe_urgent)
     return True, urgent_road(road, x, fail_pos, merge_distance, b_safe_urgent)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def urgent_road(road, x, fail_pos, merge_distance, b_safe_urgent):
     """The road tuple with the urgent b_safe of a merging vehicle at x [m]
     (merging_road)."""
@@ -40,7 +40,7 @@ def urgent_road(road, x, fail_pos, merge_distance, b_safe_urgent):
     return (road[0], b_safe, road[2], road[3], road[4], road[5], road[6], road[7])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def merge_advice(x, v, xl, vl, xf, vf, v0_f, length, b_safe, idm, merge_decel, cooperative):
     """Acceleration cap [m/s2] of a routed ego at x [m], v [m/s] whose change towards the
     ramp is blocked, with (xl, vl), (xf, vf) the leader and follower of the lane towards
@@ -59,7 +59,7 @@ def merge_advice(x, v, xl, vl, xf, vf, v0_f, length, b_safe, idm, merge_decel, c
     return max(-merge_decel, idm_accel(xl - length - x, v, vl, v0, T, a, b, delta, s0))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def yield_advice(xf, vf, v0_f, x, v, length, idm, yield_decel):
     """Acceleration cap [m/s2] of the target-lane follower at xf [m], vf [m/s] (desired
     speed v0_f [m/s]) of a blocked merger at x, v: it follows the merger as if it were

@@ -14,7 +14,7 @@ from neolane.controller.record import column
 W_LAMBDA_P = column("lambda_p")
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def current_lane_terms(x, v, xl, vl, xf, vf, length, v0, v0_f, T, a, b, delta, s0, polite):
     """Terms of the current lane: (a_c, a~_o - a_o).
 
@@ -32,7 +32,7 @@ def current_lane_terms(x, v, xl, vl, xf, vf, length, v0, v0_f, T, a, b, delta, s
     return a_c, a_o_new - a_o
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def target_lane_terms(x, v, xl, vl, xf, vf, length, b_safe, b_safe_ego, v0, v0_f, T, a, b,
                       delta, s0, polite):
     """Terms of a target lane with leader (xl, vl) and follower (xf, vf).

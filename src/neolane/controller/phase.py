@@ -6,6 +6,14 @@ application front to back (decreasing x; on equal x the lower lane first), each 
 for safety against the lanes as already changed. Works on the engine's lane layout:
 ``order[lane, 1:cnt[lane] + 1]`` vehicle ids by decreasing position between a front
 sentinel (x = +inf) and a back sentinel (x = -inf, v = 0).
+
+The phase is compiled along three paths (paper_phase, model_phase, policy_phase; run_path
+picks a run's). The engine passes the run's path as a Path constant (lane_change_on), so
+that a run compiles its own path only; lane_change_phase picks it at run time and
+compiles all three. The helpers the loops call many times with scalars only (IDM, the
+MOBIL and NEO terms, the merging advice) are plain compiled functions, which LLVM inlines:
+inlined by numba (``inline="always"``) at each of their call sites, they made the paper's
+path compile in about three times as long.
 """
 
 import numpy as np
@@ -179,9 +187,9 @@ def _lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, ne
 @njit(cache=True)
 def run_path(p, weights, policy):
     """The path of the phase a run takes (a Path code): POLICY_PATH with a policy's
-    requests (``policy``) or another IDM exponent than IDM_DELTA (pow, no requests: one
-    compilation fewer, each costs about 40 s on the first run), PAPER_PATH for the paper's
-    model (paper_model), MODEL_PATH otherwise."""
+    requests (``policy``) or another IDM exponent than IDM_DELTA (pow, and no requests:
+    one compilation fewer), PAPER_PATH for the paper's model (paper_model), MODEL_PATH
+    otherwise."""
     if policy or p.idm_delta != IDM_DELTA:
         return int(POLICY_PATH)
     if paper_model(p, weights):
