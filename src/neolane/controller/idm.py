@@ -1,4 +1,8 @@
-"""Intelligent Driver Model (Treiber, Hennecke, Helbing 2000), noise-free part."""
+"""Intelligent Driver Model (Treiber, Hennecke, Helbing 2000), noise-free part.
+
+Plain compiled functions, not inlined by numba: LLVM inlines them at every call site (and
+folds delta = 4 where the caller passes it as a constant), at half the compile time of
+numba's inlining (controller.phase)."""
 
 import math
 

@@ -10,10 +10,9 @@ sentinel (x = +inf) and a back sentinel (x = -inf, v = 0).
 The phase is compiled along three paths (paper_phase, model_phase, policy_phase; run_path
 picks a run's). The engine passes the run's path as a Path constant (lane_change_on), so
 that a run compiles its own path only; lane_change_phase picks it at run time and
-compiles all three. The helpers the loops call many times with scalars only (IDM, the
-MOBIL and NEO terms, the merging advice) are plain compiled functions, which LLVM inlines:
-inlined by numba (``inline="always"``) at each of their call sites, they made the paper's
-path compile in about three times as long.
+compiles all three. IDM (controller.idm), called at some 18 sites of each path, is left
+to LLVM's inliner: inlined by numba (``inline="always"``) at each site, it made the
+paper's path compile in twice the time, for the same machine code.
 """
 
 import numpy as np

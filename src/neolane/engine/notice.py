@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-ENGINE_SECONDS = 60
+ENGINE_SECONDS = 45
 """About how long [s] a run's kernel (engine.simulate, simulate_recorded: one lane-change
 path) compiles on an empty numba cache, on one core of a 2-core VM."""
 GYM_SECONDS = 60
