@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from neolane.arrivals import schedule
-from neolane.engine import Recording
+from neolane.recording import Recording
 from neolane.layout import (
     CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DISTANCE,
     DRAIN_VEH_STEPS, EARLY_CHANGES,

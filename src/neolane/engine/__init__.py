@@ -8,7 +8,6 @@ accumulators (neolane.detectors).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -16,6 +15,7 @@ import numpy as np
 from neolane.arrivals import Arrivals, schedule
 from neolane.controller.record import RUN_DTYPE, WEIGHT_COLUMNS, pack_run, pack_weights
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, N_CLASSES, N_METRICS
+from neolane.recording import Recording
 from neolane.settings import RunSpec
 
 if TYPE_CHECKING:
@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> np.ndarray:
     """Simulate len(specs) independent runs in parallel compiled calls.
 
-    Returns the raw accumulator matrix [R, N_METRICS] (columns in engine.layout); use
+    Returns the raw accumulator matrix [R, N_METRICS] (columns in neolane.layout); use
     :func:`neolane.metrics.run_metrics` for the derived metrics. With ``progress`` the
     batch goes in chunks of a few runs per thread behind a progress bar (on stderr).
     """
@@ -50,18 +50,9 @@ def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
         raise ValueError("simulate: specs and seeds must have the same length")
     n = len(specs)
     arrivals = [schedule(s, seed) for s, seed in zip(specs, seeds)]
-    width = max([len(a) for a in arrivals] + [1])
-    arr_t = np.full((n, width), np.inf)
-    arr_lane = np.zeros((n, width), np.int64)
-    arr_cls = np.zeros((n, width), np.int64)
-    arr_route = np.zeros((n, width), np.int64)
-    arr_v0 = np.ones((n, width))
-    n_arr = np.zeros(n, np.int64)
-    for r, a in enumerate(arrivals):
-        k = len(a)
-        arr_t[r, :k], arr_lane[r, :k], arr_cls[r, :k], arr_route[r, :k], arr_v0[r, :k] = (
-            a.times, a.lanes, a.classes, a.routes, a.desired_speeds)
-        n_arr[r] = k
+    arr = arrival_arrays(n, max([len(a) for a in arrivals] + [1]))
+    n_arr = np.array([put_arrivals(arr, r, a) for r, a in enumerate(arrivals)], np.int64)
+    arr_t, arr_lane, arr_cls, arr_route, arr_v0 = arr
     rp = np.zeros(n, RUN_DTYPE)
     cp = np.zeros((n, N_CLASSES, len(WEIGHT_COLUMNS)))
     for r, s in enumerate(specs):
@@ -73,20 +64,28 @@ def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
-class Recording:
-    """A recorded run. fcd: dict of columns FCD_COLUMNS (time [s], id, lane, pos [m],
-    speed [m/s], accel [m/s2], class, route); lane_changes: dict of LC_COLUMNS (time [s],
-    id, from, to, pos [m], reason code); metrics: raw accumulators [N_METRICS];
-    detectors: the detector setup recorded (None: none); det: its accumulators
-    [interval, detector, lane, layout.DET_*] (``neolane.detectors.table`` reads them)."""
+ARRIVAL_PADDING = (np.inf, 0, 0, 0, 1.0)
+"""The values of the arrival arrays beyond a run's schedule (time +inf: never due; desired
+speed 1 m/s)."""
 
-    fcd: dict
-    lane_changes: dict
-    metrics: np.ndarray
-    arrivals: Arrivals
-    detectors: "Detectors | None" = None
-    det: np.ndarray | None = None
+
+def arrival_arrays(n: int, width: int) -> tuple:
+    """Room for n runs' arrival schedules as the kernel takes them (times [s], lanes,
+    classes, routes, desired speeds [m/s]; arrays [n, width]), every row empty
+    (ARRIVAL_PADDING) until put_arrivals fills it."""
+    return tuple(np.full((n, width), pad, np.float64 if isinstance(pad, float) else np.int64)
+                 for pad in ARRIVAL_PADDING)
+
+
+def put_arrivals(arrays: tuple, r: int, a: Arrivals) -> int:
+    """Row r of ``arrays`` (arrival_arrays) = the schedule a, padded after its len(a)
+    arrivals (ARRIVAL_PADDING); returns len(a)."""
+    k = len(a)
+    for arr, values, pad in zip(arrays, (a.times, a.lanes, a.classes, a.routes,
+                                         a.desired_speeds), ARRIVAL_PADDING):
+        arr[r, :k] = values
+        arr[r, k:] = pad
+    return k
 
 
 def max_on_road(spec: RunSpec) -> int:
@@ -154,4 +153,4 @@ def _columns(table: np.ndarray, names: tuple, float_cols: tuple) -> dict:
             for j, name in enumerate(names)}
 
 
-__all__ = ["simulate", "simulate_recorded", "Recording"]
+__all__ = ["simulate", "simulate_recorded", "Recording", "arrival_arrays", "put_arrivals"]

@@ -44,18 +44,17 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
-from neolane.codes import FAILED, INCIDENT, RAMP
+from neolane.accounting import (
+    add_distance, add_trip, entered, insert_head, lane_change, ramp_failure, release,
+    run_columns, trip_quantiles, vehicle_step,
+)
+from neolane.codes import INCIDENT, RAMP
 from neolane.controller.broadcast import BC_SPEEDS, update_broadcast
 from neolane.controller.idm import idm_accel
-from neolane.controller.insertion import insert_speed
 from neolane.controller.phase import TARGET_LANE, lane_change_phase
 from neolane.layout import (
-    CAV, DELAY_SUM, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DISTANCE,
-    DRAIN_VEH_STEPS, EARLY_CHANGES, EARLY_DISTANCE, ENTERED, EXITED_END, EXITED_RAMP, FAILURES,
-    GUARD, HUMAN, INCIDENT_EXIT, LANE_CHANGES, N_PER_CLASS, REDUCED_INSERT, RELEASED,
-    REVERSAL_WINDOW, REVERSED, REVERSED_QUICK, ROUTED, SLOW_SPEED, SLOW_TIME, SPEED_SUM,
-    T_DRAIN, T_END, TRIP_QUANTILES, TRIPS, TT_P50, TT_P50_ALL, TT_P90, TT_P90_ALL, TT_SUM,
-    VEH_STEPS, WAITING,
+    CAV, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DRAIN_VEH_STEPS,
+    EXITED_END, EXITED_RAMP, FAILURES, GUARD, HUMAN, N_PER_CLASS, ROUTED, T_DRAIN, VEH_STEPS,
 )
 from neolane.rng import STREAM_ACCEL, normal_at, stream_key
 from neolane.settings.spec import INCIDENT_KINDS
@@ -80,6 +79,24 @@ from which it needs the detectors (det_watch: its next detector, -inf while its 
 covers one), ``ctr`` (CTR_* counters) and ``clock`` (CLOCK_* times [s])."""
 CTR_STEP, CTR_RELEASED, CTR_INCIDENT_EXITED, CTR_DRAINING, CTR_DONE, CTR_N_TRIPS = range(6)
 CLOCK_T_END, CLOCK_T_LAST = range(2)
+
+
+@njit(cache=True)
+def step_index(s):
+    """The step that run_steps runs next on the run in State s (-1: the insertion at
+    t = 0)."""
+    return s.ctr[CTR_STEP]
+
+
+@njit(cache=True)
+def has_ended(s):
+    """Whether the run in State s has ended."""
+    return s.ctr[CTR_DONE] != 0
+
+
+def batch_steps(b) -> np.ndarray:
+    """step_index of every run of a batch (batch_of)."""
+    return b.ctr[:, CTR_STEP].copy()
 
 
 def batch_of(template, n: int) -> State:
@@ -230,12 +247,11 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     noise_key, at_end, ctr = s.noise_key, s.at_end, s.ctr
     t_in, trip_tt, trip_cls = s.t_in, s.trip_tt, s.trip_cls
     det_next, det_watch = s.det_next, s.det_watch
-    n_arr = arr_t.shape[0]
     nl = p.road_n_lanes
     back = x.shape[0] - 1
     L = p.idm_length
     dt = p.sim_dt
-    # parameters read in the step loop, as loop-invariant locals (lanechange.py)
+    # parameters read in the step loop, as loop-invariant locals
     T, a, b, delta, s0 = p.idm_T, p.idm_a, p.idm_b, p.idm_delta, p.idm_s0
     stopped_incident = p.incident_kind == INCIDENT_STOPPED
     v0_incident = p.incident_speed
@@ -269,16 +285,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
             for c in range(n_lc):
                 i = lc_id[c]
                 next_lc[i] = t + p.lc_cooldown
-                col = cls[i] * N_PER_CLASS
-                out[col + LANE_CHANGES] += 1.0
-                if lane[i] == last_from[i]:
-                    out[col + REVERSED] += 1.0
-                    if t - last_lc[i] <= REVERSAL_WINDOW + 1e-9:
-                        out[col + REVERSED_QUICK] += 1.0
-                if x[i] < EARLY_DISTANCE:
-                    out[col + EARLY_CHANGES] += 1.0
-                last_from[i] = lc_from[c]
-                last_lc[i] = t
+                lane_change(out, cls[i], i, t, x[i], lane[i], lc_from[c], last_from, last_lc)
                 if rec_every > 0:
                     r = lcl_n[0]
                     lcl[r, 0] = t
@@ -326,11 +333,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                             vn = min(vn, v_lead_new)
                             out[GUARD] += 1.0
                     if cls[i] != INCIDENT:
-                        col = cls[i] * N_PER_CLASS
-                        out[col + SPEED_SUM] += vn
-                        out[col + VEH_STEPS] += 1.0
-                        if vn < SLOW_SPEED:
-                            out[col + SLOW_TIME] += dt
+                        vehicle_step(out, cls[i], vn, dt)
                     if det is not None:
                         if xn >= det_watch[i]:
                             if not draining and xn >= det_x[det_next[i]]:
@@ -363,7 +366,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                             incident_exited = True
                         else:
                             out[cls[i] * N_PER_CLASS + EXITED_END] += 1.0
-                            out[cls[i] * N_PER_CLASS + DISTANCE] += xn
+                            add_distance(out, cls[i], xn)
                             if not draining:
                                 n_trips = add_trip(out, cls[i], t_new - t_in[i],
                                                    road_end / v0s[i], trip_tt, trip_cls,
@@ -372,34 +375,27 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                     if route[i] == RAMP:
                         if ln == TARGET_LANE and xn >= ramp_pos:
                             out[cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
-                            out[cls[i] * N_PER_CLASS + DISTANCE] += xn
+                            add_distance(out, cls[i], xn)
                             if not draining:
                                 n_trips = add_trip(out, cls[i], t_new - t_in[i],
                                                    ramp_pos / v0s[i], trip_tt, trip_cls,
                                                    n_trips)
                             continue
-                        if ln != TARGET_LANE and xn >= fail_pos:
-                            route[i] = FAILED
-                            out[cls[i] * N_PER_CLASS + FAILURES] += 1.0
+                        ramp_failure(out, route, i, cls[i], ln, xn, fail_pos)
                     kept += 1
                     order[ln, kept] = i
                 cnt[ln] = kept
                 order[ln, kept + 1] = back
         # insert at x = 0 (no new arrivals while draining)
-        while not draining and released < n_arr and arr_t[released] <= t_new + 1e-9:
-            ln = arr_lane[released]
-            queue[ln, q_tail[ln]] = released + 1
-            q_tail[ln] += 1
-            released += 1
+        if not draining:
+            released = release(arr_t, arr_lane, released, t_new, queue, q_tail)
         for ln in range(nl):
-            if draining or q_head[ln] == q_tail[ln]:
+            if draining:
                 continue
-            i = queue[ln, q_head[ln]]
             j = order[ln, cnt[ln]]  # the last vehicle, or the front sentinel (free road: v0)
-            vins = insert_speed(x[j] - L, v[j], p, v0s[i])
-            if vins < 0.0:
+            i, vins = insert_head(p, queue, q_head, q_tail, ln, x[j] - L, v[j], v0s)
+            if i < 0:
                 continue
-            q_head[ln] += 1
             x[i] = 0.0
             v[i] = vins
             acc[i] = 0.0
@@ -409,11 +405,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
             order[ln, cnt[ln] + 1] = back
             next_lc[i] = t_new + p.lc_insert_hold
             t_in[i] = t_new
-            out[cls[i] * N_PER_CLASS + ENTERED] += 1.0
-            if route[i] == RAMP:
-                out[cls[i] * N_PER_CLASS + ROUTED] += 1.0
-            if vins < v0s[i]:
-                out[REDUCED_INSERT] += 1.0
+            entered(out, cls[i], route[i], vins, v0s[i])
         # record
         if rec_every > 0 and (step + 1) % rec_every == 0:
             r = rec_n[0]
@@ -438,7 +430,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                 for k in range(1, cnt[ln] + 1):
                     i = order[ln, k]
                     if cls[i] != INCIDENT:
-                        out[cls[i] * N_PER_CLASS + DISTANCE] += x[i]
+                        add_distance(out, cls[i], x[i])
             if p.drain_steps == 0:
                 done = True
                 break
@@ -474,13 +466,7 @@ def finish_run(p, s, out):
         out[T_DRAIN] = s.clock[CLOCK_T_LAST] - t_end
         out[DRAIN_VEH_STEPS] = drain_steps
 
-    waiting = 0
-    for ln in range(p.road_n_lanes):
-        waiting += s.q_tail[ln] - s.q_head[ln]
-    out[T_END] = t_end
-    out[RELEASED] = s.ctr[CTR_RELEASED]
-    out[WAITING] = waiting
-    out[INCIDENT_EXIT] = 1.0 if s.ctr[CTR_INCIDENT_EXITED] != 0 else 0.0
+    run_columns(out, t_end, s.ctr[CTR_RELEASED], s.ctr[CTR_INCIDENT_EXITED] != 0)
     n_trips = s.ctr[CTR_N_TRIPS]
     trip_quantiles(s.trip_tt[:n_trips], s.trip_cls[:n_trips], out)
 
@@ -493,36 +479,6 @@ def occupied(x, x_new, pos, length, dt):
         return dt if pos <= x < pos + length else 0.0
     overlap = min(x_new, pos + length) - max(x, pos)
     return dt * overlap / (x_new - x) if overlap > 0.0 else 0.0
-
-
-@njit(cache=True)
-def add_trip(out, c, tt, free, trip_tt, trip_cls, n):
-    """Count a completed trip of class c (travel time tt, free-flow time free [s]) and keep
-    its travel time at trip_tt[n]; returns n + 1."""
-    out[c * N_PER_CLASS + TRIPS] += 1.0
-    out[c * N_PER_CLASS + TT_SUM] += tt
-    out[c * N_PER_CLASS + DELAY_SUM] += tt - free
-    trip_tt[n] = tt
-    trip_cls[n] = c
-    return n + 1
-
-
-@njit(cache=True)
-def trip_quantiles(tt, cls, out):
-    """TT_P50 and TT_P90 per class and of all trips (layout.TRIP_QUANTILES: order
-    statistics interpolated at rank q (n - 1)); 0 where a group has no trip."""
-    for c in (HUMAN, CAV, -1):
-        s = np.sort(tt if c < 0 else tt[cls == c])
-        cols = (TT_P50_ALL, TT_P90_ALL) if c < 0 else (c * N_PER_CLASS + TT_P50,
-                                                      c * N_PER_CLASS + TT_P90)
-        for j in range(2):
-            if s.shape[0] == 0:
-                out[cols[j]] = 0.0
-                continue
-            h = TRIP_QUANTILES[j] * (s.shape[0] - 1)
-            lo = int(math.floor(h))
-            hi = min(lo + 1, s.shape[0] - 1)
-            out[cols[j]] = s[lo] + (h - lo) * (s[hi] - s[lo])
 
 
 @njit(cache=True)

@@ -18,6 +18,8 @@ import numpy as np
 from neolane.arrivals import schedule
 from neolane.controller.phase import OVERRIDE_FREE
 from neolane.controller.record import pack_run, pack_weights
+from neolane.engine import arrival_arrays, put_arrivals
+from neolane.engine.kernel import batch_steps
 from neolane.gym import stepping
 from neolane.gym.observation import ACTIONS, N_FEATURES
 from neolane.layout import N_METRICS
@@ -52,11 +54,8 @@ class RunBatch:
         self.rp = np.repeat(run[None], n)
         self.cp = np.repeat(pack_weights(spec)[None], n, axis=0)
         n_arr = len(schedule(spec, 0))  # arrivals at k * headway: the same count per seed
-        self.arr_t = np.zeros((n, n_arr))
-        self.arr_lane = np.zeros((n, n_arr), np.int64)
-        self.arr_cls = np.zeros((n, n_arr), np.int64)
-        self.arr_route = np.zeros((n, n_arr), np.int64)
-        self.arr_v0 = np.zeros((n, n_arr))
+        self.arrivals = arrival_arrays(n, n_arr)
+        self.arr_t, self.arr_lane, self.arr_cls, self.arr_route, self.arr_v0 = self.arrivals
         self.seeds = np.zeros(n, np.int64)
         self.state = batch_of(new_state(run[()], n_arr + 1, N_METRICS), n)
         self.override = np.full((n, n_arr + 1), OVERRIDE_FREE, np.int64)
@@ -74,15 +73,17 @@ class RunBatch:
     def n_runs(self) -> int:
         return len(self.seeds)
 
+    @property
+    def times(self) -> np.ndarray:
+        """The time [s] of each run's state (the start of its next step)."""
+        return batch_steps(self.state) * self.spec.sim.dt
+
     def reset(self, seeds, which=None) -> None:
         """Restart the runs ``which`` (a bool mask; all by default) with ``seeds`` (one per
         run of the batch; the others' entries are unused), through the insertion at t = 0."""
         which = np.ones(self.n_runs, bool) if which is None else np.asarray(which, bool)
         for r in np.flatnonzero(which):
-            a = schedule(self.spec, int(seeds[r]))
-            self.arr_t[r], self.arr_lane[r] = a.times, a.lanes
-            self.arr_cls[r], self.arr_route[r] = a.classes, a.routes
-            self.arr_v0[r] = a.desired_speeds
+            put_arrivals(self.arrivals, r, schedule(self.spec, int(seeds[r])))
             self.seeds[r] = int(seeds[r])
         self._call(stepping.reset_runs, self.rp, self.arr_cls, self.arr_route, self.arr_v0,
                    self.seeds,

@@ -15,7 +15,6 @@ import gymnasium
 from neolane.gym.batch import RunBatch
 from neolane.gym.common import make_spec, run_spaces
 from neolane.gym.reward import MeanSpeedReward
-from neolane.engine.kernel import CTR_STEP
 from neolane.metrics import run_metrics
 
 
@@ -61,7 +60,7 @@ class LaneChangeEnv(gymnasium.Env):
         info = {"outcome": b.outcome[0].copy(), "acted": b.acted[0].copy(),
                 "ids": b.slots[0].copy(),
                 "n_agents": int(b.n_slots[0]),
-                "time": float(b.state.ctr[0, CTR_STEP] * self.run_spec.sim.dt)}
+                "time": float(b.times[0])}
         if b.done[0]:
             info["metrics"] = run_metrics(b.final[0], self.run_spec.road.n_lanes)
         return info

@@ -16,7 +16,9 @@ from numba import njit, prange
 from neolane.codes import CAV, RAMP
 from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, update_broadcast
 from neolane.controller.phase import OVERRIDE_FREE, decisions, first_not_ahead
-from neolane.engine.kernel import CTR_DONE, CTR_STEP, finish_run, init_state, run_steps, state_at
+from neolane.engine.kernel import (
+    finish_run, has_ended, init_state, run_steps, state_at, step_index,
+)
 from neolane.gym.observation import (
     BC_VALID as F_BC_VALID, DIRECTIONS, EXECUTED, EXISTS, FOLLOW_GAP, FOLLOW_SPEED,
     HEAD_DISTANCE, IGNORED, LANE, LEAD_GAP, LEAD_SPEED, NONE, PER_SIDE, POS, PRESENT,
@@ -35,7 +37,7 @@ def observe(p, s, seed, view, obs, slots):
     within a step); returns the number of filled rows."""
     nl = p.road_n_lanes
     L = p.idm_length
-    step = s.ctr[CTR_STEP]
+    step = step_index(s)
     t = step * p.sim_dt
     if p.use_bc and step >= 0:
         update_broadcast(p, s.order, s.cnt, s.x, s.v, step, seed, s.bc)
@@ -177,10 +179,10 @@ def model_actions(rp, cw, seeds, b, slots, n_slots, actions):
     for r in prange(seeds.shape[0]):
         s = state_at(b, r)
         p = rp[r]
-        step = s.ctr[CTR_STEP]
+        step = step_index(s)
         for k in range(slots.shape[1]):
             actions[r, k] = 0
-        if step < 0 or s.ctr[CTR_DONE] != 0:
+        if step < 0 or has_ended(s):
             continue
         t = step * p.sim_dt
         if p.use_bc:

@@ -12,7 +12,6 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from neolane.engine.kernel import CTR_STEP
 from neolane.gym.batch import RunBatch
 from neolane.gym.common import make_spec, run_spaces
 from neolane.gym.reward import MeanSpeedReward
@@ -84,5 +83,5 @@ class LaneChangeVectorEnv(VectorEnv):
         b = self.batch
         return {"outcome": b.outcome.copy(), "acted": b.acted.copy(), "ids": b.slots.copy(),
                 "n_agents": b.n_slots.copy(),
-                "time": b.state.ctr[:, CTR_STEP] * self.run_spec.sim.dt, "ended": ended,
+                "time": b.times, "ended": ended,
                 "final": np.where(ended[:, None], b.final, np.nan)}

@@ -1,0 +1,340 @@
+"""``NeoController``: neolane's lane-change decisions for the vehicles of a running SUMO
+simulation (your own libsumo / TraCI loop, or :func:`harness.run_one`'s), with the metric
+columns it observes counted by the engine's rules (neolane.accounting)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from neolane.accounting import lane_change, ramp_failure
+from neolane.backends.sumo.access import edge_index, import_sumo
+from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step
+from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, empty_broadcast
+from neolane.controller.record import pack_run, pack_weights
+from neolane.layout import (
+    CAV, EXITED_RAMP, FAILURES, HUMAN, INCIDENT, LANE_CHANGES, MAIN, N_METRICS,
+    N_PER_CLASS, RAMP,
+)
+from neolane.settings import ParamError, RunSpec
+
+LANE_CHANGE_MODE_NEO = 512
+"""laneChangeMode of a vehicle whose lane changes our controller decides: bits 0-7 zero (no
+strategic, cooperative, speed-gain or keep-right changes of SUMO's own), bits 9-8 = 10
+(SUMO executes a TraCI request only when it respects the speed and brake gaps of others)."""
+LANE_CHANGE_MODE_NONE = 0
+"""laneChangeMode of the incident vehicle: no lane changes at all."""
+
+
+class NeoController:
+    """Lane changes of SUMO vehicles decided by neolane's controller (MOBIL + NEO).
+
+    Use in your own libsumo (or traci) loop on a straight highway::
+
+        ctl = NeoController(spec, main_edges=[("main", 0.0)], incident_id="inc")
+        while ...:
+            ctl.step()                 # decide on the state at t, send changeLane requests
+            libsumo.simulationStep()   # SUMO moves the vehicles and executes the requests
+
+    spec: the RunSpec whose lane-change parameters (``spec.lc``), IDM table (``spec.idm``,
+    used inside the incentive), weights (``spec.human``, ``spec.cav``), road (``n_lanes``,
+    ``ramp_pos``, ``fail_offset``) and broadcast rules (``spec.detection``) are used.
+    main_edges: the main road as (edge id, x of its start [m]) in driving order (lane i of
+    one edge must continue into lane i of the next); default from the spec's road as built
+    by :func:`neolane.backends.sumo_network.build_network`. ramp_edge: the off-ramp edge
+    (None: no ramp). incident_id: the SUMO id of the incident vehicle (for the broadcast;
+    its lane changes are switched off). classify(vid) -> (cls, routed) or None: the class
+    (``codes.HUMAN`` / ``codes.CAV``) of a new vehicle and whether it heads for the off-ramp;
+    None leaves the vehicle to SUMO (it is still seen as a neighbour). The default:
+    vType id containing "cav" is a CAV, a route ending on ``ramp_edge`` is routed.
+    sumo: the libsumo or traci module (default libsumo). seed: seeds the broadcast noise.
+    execution: "changeLane" (default; SUMO executes the request in its lane-change phase,
+    after the move of the step, with its own gap check) or "moveTo" (the vehicle is moved
+    to the target lane at once, before SUMO's next move, as in the engine; no SUMO check:
+    for validation).
+
+    Routed vehicles: a routed vehicle that is not in lane 0 at ramp_pos - fail_offset has
+    failed (``failed`` counts it) and, when its route ends on the off-ramp, is sent to the
+    end of the main road (``setRoute``); a routed vehicle in lane 0 there is committed
+    and, when its route does not already end on the off-ramp, sent to it (``setRoute``).
+    ``exited_ramp`` counts routed vehicles seen on the off-ramp edge. Counters
+    (``lane_changes``, ``failed``, ``exited_ramp``) are per class [HUMAN, CAV], read from
+    ``metrics``, a row of layout.py columns holding those the controller observes
+    (LANE_CHANGES, REVERSED, REVERSED_QUICK, EARLY_CHANGES, FAILURES, EXITED_RAMP; the
+    rules of neolane.accounting); ``lane_change_log`` lists the executed changes (time, id,
+    from, to, x).
+    """
+
+    def __init__(self, spec: RunSpec, *, main_edges=None, ramp_edge: str | None = "auto",
+                 incident_id: str | None = None, classify=None, sumo=None, seed: int = 0,
+                 lane_change_mode: int = LANE_CHANGE_MODE_NEO, execution: str = "changeLane"):
+        from neolane.backends import sumo_network as net
+
+        if execution not in ("changeLane", "moveTo"):
+            raise ParamError(f"execution: must be 'changeLane' or 'moveTo', got {execution!r}")
+        for name in ("merge_distance", "yield_decel"):
+            if getattr(spec.lc, name) > 0.0:
+                raise ParamError(f"lc.{name}: the SUMO backend does not apply the merging "
+                                 "speed advice (controller.merging); must be 0 there")
+        if spec.sim.drain:
+            raise ParamError("sim.drain: not supported by the SUMO backend; must be false")
+        if spec.idm.v0_spread > 0.0:
+            raise ParamError("idm.v0_spread: the SUMO backend drives every vehicle at idm.v0 "
+                             "(speedFactor 1); must be 0 there")
+        self.execution = execution
+
+        self.sumo = sumo if sumo is not None else import_sumo()
+        c = self.sumo.constants  # libsumo's and traci's are the same numbers
+        self._vars = (c.VAR_ROAD_ID, c.VAR_LANE_INDEX, c.VAR_LANEPOSITION, c.VAR_SPEED)
+        self.spec = spec
+        self.edges = dict(main_edges if main_edges is not None else net.main_edges(spec))
+        if ramp_edge == "auto":
+            ramp_edge = net.RAMP_EDGE if net.has_ramp_edge(spec) else None
+        self.ramp_edge = ramp_edge
+        self.incident_id = incident_id
+        self.classify = classify or self._default_classify
+        self.seed = int(seed)
+        self.lane_change_mode = int(lane_change_mode)
+        self.p = pack_run(spec)[()]
+        self.weights = pack_weights(spec)
+        self.use_bc = spec.reads_broadcast and incident_id is not None
+        self.bc = empty_broadcast(spec.road.n_lanes)
+        self.dt = float(spec.sim.dt)
+        # per-vehicle state, indexed by an internal id (0: the incident vehicle)
+        self.index: dict[str, int] = {}
+        self.names: list[str] = ["" if incident_id is None else incident_id]
+        self._cap = 64
+        self.cls = np.full(self._cap, -1, np.int64)
+        self.route = np.zeros(self._cap, np.int64)
+        self.next_lc = np.zeros(self._cap)
+        self.wish = np.zeros((self._cap, WISH_WIDTH))
+        self.controlled = np.zeros(self._cap, np.int64)
+        self.to_ramp = np.zeros(self._cap, np.bool_)
+        self.last_lane = np.full(self._cap, -1, np.int64)
+        self.last_from = np.full(self._cap, -1, np.int64)  # the lane left with the last change
+        self.last_lc = np.zeros(self._cap)  # the time of the last change [s]
+        self.done = np.zeros(self._cap, np.bool_)  # left the main road (ramp) or arrived
+        if incident_id is not None:
+            self.cls[0] = INCIDENT  # registered in index as 0 when it departs
+        self.metrics = np.zeros(N_METRICS)
+        self.requests = 0
+        self.lane_change_log: list[tuple] = []  # (time, id, from, to, x)
+        self.failed_ids: list[str] = []
+        self.ramp_ids: list[str] = []
+        self.state = None  # (ids, lanes, xs, vs) of the last observation
+        self.departed: list[str] = []  # of the last observation (see observe)
+        self.arrived: list[str] = []
+        self._out_id = np.zeros(0, np.int64)
+        self._out_target = np.zeros(0, np.int64)
+
+    @property
+    def lane_changes(self) -> np.ndarray:
+        """Executed lane changes per class [HUMAN, CAV]."""
+        return self._per_class(LANE_CHANGES)
+
+    @property
+    def failed(self) -> np.ndarray:
+        """Routed vehicles that failed, per class [HUMAN, CAV]."""
+        return self._per_class(FAILURES)
+
+    @property
+    def exited_ramp(self) -> np.ndarray:
+        """Routed vehicles seen on the off-ramp edge, per class [HUMAN, CAV]."""
+        return self._per_class(EXITED_RAMP)
+
+    def _per_class(self, col: int) -> np.ndarray:
+        return self.metrics[[c * N_PER_CLASS + col for c in (HUMAN, CAV)]].astype(np.int64)
+
+    # -- registration -------------------------------------------------------------------
+    def _default_classify(self, vid: str):
+        vtype = self.sumo.vehicle.getTypeID(vid)
+        cls = CAV if "cav" in vtype.lower() else HUMAN
+        routed = (self.ramp_edge is not None
+                  and self.sumo.vehicle.getRoute(vid)[-1] == self.ramp_edge)
+        return cls, routed
+
+    def _grow(self, need: int) -> None:
+        if need < self._cap:
+            return
+        cap = max(need + 1, 2 * self._cap)
+        for name, fill in (("cls", -1), ("route", 0), ("next_lc", 0.0), ("controlled", 0),
+                           ("to_ramp", False), ("last_lane", -1), ("last_from", -1),
+                           ("last_lc", 0.0), ("done", False)):
+            old = getattr(self, name)
+            new = np.full(cap, fill, old.dtype)
+            new[: self._cap] = old
+            setattr(self, name, new)
+        wish = np.zeros((cap, WISH_WIDTH))
+        wish[: self._cap] = self.wish
+        self.wish = wish
+        self._cap = cap
+
+    def add_vehicle(self, vid: str, cls: int | None = None, routed: bool = False,
+                    to_ramp: bool | None = None) -> int:
+        """Register a vehicle (done automatically for departed vehicles): subscribe to its
+        road, lane, position and speed; with ``cls`` (HUMAN / CAV) our controller decides
+        its lane changes (laneChangeMode ``lane_change_mode``), with None it is only seen."""
+        s = self.sumo
+        if vid in self.index:
+            return self.index[vid]
+        s.vehicle.subscribe(vid, self._vars)
+        if vid == self.incident_id:
+            self.index[vid] = 0
+            s.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE_NONE)
+            return 0
+        i = len(self.names)
+        self._grow(i)
+        self.names.append(vid)
+        self.index[vid] = i
+        if cls is None:
+            self.cls[i] = HUMAN
+            self.controlled[i] = 0
+        else:
+            self.cls[i] = int(cls)
+            self.controlled[i] = 1
+            self.route[i] = RAMP if routed else MAIN
+            if to_ramp is None:
+                to_ramp = bool(routed and self.ramp_edge is not None
+                               and s.vehicle.getRoute(vid)[-1] == self.ramp_edge)
+            self.to_ramp[i] = to_ramp
+            s.vehicle.setLaneChangeMode(vid, self.lane_change_mode)
+        return i
+
+    # -- one step -----------------------------------------------------------------------
+    def observe(self, t: float | None = None):
+        """Register departed vehicles, read the subscriptions, count executed lane changes,
+        handle off-ramp failures; returns (ids, lanes, xs, vs) of the vehicles on the main
+        road (internal ids; x [m] along the road, v [m/s]), also kept as ``self.state``.
+        Also kept: ``departed``, the SUMO ids that departed in the last SUMO step, and
+        ``arrived``, those that arrived in it (left the simulation) while registered and
+        still on the main road (not gone by the off-ramp), the incident vehicle included."""
+        s = self.sumo
+        t = s.simulation.getTime() if t is None else float(t)
+        self.departed = list(s.simulation.getDepartedIDList())
+        arrived = s.simulation.getArrivedIDList()
+        index = self.index
+        self.arrived = [vid for vid in arrived if vid in index and not self.done[index[vid]]]
+        for vid in self.departed:
+            if vid in index:
+                continue
+            kind = None if vid == self.incident_id else self.classify(vid)
+            if kind is None:
+                self.add_vehicle(vid)
+            else:
+                self.add_vehicle(vid, kind[0], bool(kind[1]))
+                self.next_lc[index[vid]] = t + self.spec.lc.insert_hold
+        for vid in arrived:  # self.done: add_vehicle may have grown the arrays
+            i = index.get(vid)
+            if i is not None:
+                self.done[i] = True
+        res = s.vehicle.getAllSubscriptionResults()
+        c_road, c_lane, c_pos, c_speed = self._vars
+        ids, lanes, xs, vs = [], [], [], []
+        index, edges, ramp = self.index, self.edges, self.ramp_edge
+        for vid, r in res.items():
+            i = index.get(vid)
+            if i is None or self.done[i]:
+                continue
+            road = r.get(c_road)
+            off = edges.get(road)
+            if off is None:
+                if road == ramp and ramp is not None and i != 0:
+                    self.done[i] = True
+                    if self.route[i] == RAMP and self.controlled[i]:
+                        self.metrics[self.cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
+                        self.ramp_ids.append(vid)
+                continue
+            ids.append(i)
+            lanes.append(r[c_lane])
+            xs.append(off + r[c_pos])
+            vs.append(r[c_speed])
+        self.state = (np.asarray(ids, np.int64), np.asarray(lanes, np.int64),
+                      np.asarray(xs, np.float64), np.asarray(vs, np.float64))
+        self._bookkeeping(t)
+        return self.state
+
+    def _bookkeeping(self, t: float) -> None:
+        """Executed lane changes (counted, cooldown started) and, with an off-ramp, failures
+        (not in lane 0 at ramp_pos - fail_offset) and commitment of routed vehicles."""
+        s = self.sumo
+        ids, lanes, xs, _ = self.state
+        # lane i of one main edge continues as lane i of the next
+        prev = self.last_lane[ids]
+        for j in np.nonzero((prev >= 0) & (prev != lanes))[0]:
+            i = ids[j]
+            if i == 0 or not self.controlled[i]:
+                continue
+            lane_change(self.metrics, self.cls[i], i, t, xs[j], lanes[j], prev[j],
+                        self.last_from, self.last_lc)
+            self.next_lc[i] = t - self.dt + self.spec.lc.cooldown  # decided one step ago
+            self.lane_change_log.append((t, self.names[i], int(prev[j]), int(lanes[j]),
+                                         float(xs[j])))
+        self.last_lane[ids] = lanes
+        road = self.spec.road
+        if road.ramp_pos is None:
+            return
+        x_fail = road.ramp_pos - road.fail_offset
+        for j in np.nonzero((self.route[ids] == RAMP) & (xs >= x_fail))[0]:
+            i = ids[j]
+            if not self.controlled[i]:
+                continue
+            vid = self.names[i]
+            if ramp_failure(self.metrics, self.route, i, self.cls[i], lanes[j], xs[j], x_fail):
+                self.failed_ids.append(vid)
+                if self.to_ramp[i]:
+                    s.vehicle.setRoute(vid, self._main_from(xs[j]))
+                    self.to_ramp[i] = False
+            elif not self.to_ramp[i] and self.ramp_edge is not None:
+                # setRoute, not changeTarget: this close to the diverge SUMO reroutes from
+                # the next edge (it can no longer brake before it), whence the ramp is
+                # unreachable
+                s.vehicle.setRoute(vid, [self._main_from(xs[j])[0], self.ramp_edge])
+                self.to_ramp[i] = True
+
+    def _main_from(self, x: float) -> list[str]:
+        """The main-road edges from the one holding position x [m] to the road end."""
+        names = list(self.edges)
+        return names[edge_index(list(self.edges.items()), x):]
+
+    def decide(self, t: float | None = None) -> int:
+        """Update the broadcast, decide on the last observed state (time t [s]) and send
+        the lane-change requests; returns how many were sent."""
+        s = self.sumo
+        t = s.simulation.getTime() if t is None else float(t)
+        step = int(round(t / self.dt))
+        ids, lanes, xs, vs = self.state
+        n = ids.shape[0]
+        if self._out_id.shape[0] < n:
+            self._out_id = np.zeros(2 * n + 16, np.int64)
+            self._out_target = np.zeros(2 * n + 16, np.int64)
+        n_out = decide_step(self.p, self.weights, self.use_bc, ids, lanes, xs, vs, self.cls,
+                            self.route, self.next_lc, t, step, self.seed, self.bc,
+                            self.controlled, self._out_id, self._out_target, self.wish)
+        if self.execution == "changeLane":
+            for c in range(n_out):
+                s.vehicle.changeLane(self.names[self._out_id[c]], int(self._out_target[c]),
+                                     self.dt)
+        else:  # "moveTo": at once, before SUMO's next move (as the engine; no SUMO check)
+            pos = {int(i): j for j, i in enumerate(ids)}
+            edges = list(self.edges.items())
+            for c in range(n_out):
+                i = int(self._out_id[c])
+                x = float(xs[pos[i]])
+                edge, start = edges[edge_index(edges, x)]
+                s.vehicle.moveTo(self.names[i], f"{edge}_{int(self._out_target[c])}",
+                                 x - start)
+        self.requests += n_out
+        return n_out
+
+    def step(self, t: float | None = None) -> int:
+        """observe() then decide(): call it between two ``simulationStep()`` calls.
+        Returns the number of lane-change requests sent."""
+        t = self.sumo.simulation.getTime() if t is None else float(t)
+        self.observe(t)
+        return self.decide(t)
+
+    def broadcast(self) -> dict:
+        """The current broadcast: valid, x_h, x_t [m], v_avg per lane [m/s]."""
+        return {"valid": bool(self.bc[BC_VALID]), "x_head": float(self.bc[BC_HEAD]),
+                "x_tail": float(self.bc[BC_TAIL]), "v_avg": self.bc[BC_SPEEDS:].tolist()}
+
+

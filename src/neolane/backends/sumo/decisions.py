@@ -1,0 +1,40 @@
+"""``decide_lane_changes``: one step's lane-change decisions of neolane's controller on a
+state you give it (no SUMO needed)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step
+from neolane.controller.broadcast import empty_broadcast
+from neolane.controller.record import pack_run, pack_weights
+from neolane.settings import RunSpec
+
+
+def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next_change,
+                        t: float, step: int = 0, seed: int = 0, broadcast=None,
+                        controlled=None):
+    """One step's lane-change requests of neolane's controller on a state you give it
+    (no SUMO needed): ids (int, 0 = the incident vehicle), lanes, xs [m], vs [m/s] of the
+    vehicles on the road; classes/routes/next_change [s]: arrays indexed by id (codes
+    HUMAN / CAV / INCIDENT, MAIN / RAMP / FAILED). broadcast: a vector from
+    ``neolane.controller.broadcast.empty_broadcast`` updated in place (None: no broadcast).
+    Returns a list of (id, target lane), already re-checked front to back."""
+    ids = np.asarray(ids, np.int64)
+    classes = np.asarray(classes, np.int64)
+    n_ids = classes.shape[0]
+    ctrl = (np.ones(n_ids, np.int64) if controlled is None
+            else np.asarray(controlled, np.int64))
+    use_bc = broadcast is not None and spec.incident.kind != "none"
+    bc = broadcast if broadcast is not None else empty_broadcast(spec.road.n_lanes)
+    weights = pack_weights(spec)
+    out_id = np.zeros(ids.shape[0] + 1, np.int64)
+    out_t = np.zeros(ids.shape[0] + 1, np.int64)
+    n = decide_step(pack_run(spec)[()], weights, use_bc, ids, np.asarray(lanes, np.int64),
+                    np.asarray(xs, np.float64), np.asarray(vs, np.float64), classes,
+                    np.asarray(routes, np.int64), np.asarray(next_change, np.float64),
+                    float(t), int(step), int(seed), bc, ctrl, out_id, out_t,
+                    np.zeros((n_ids, WISH_WIDTH)))
+    return [(int(out_id[k]), int(out_t[k])) for k in range(n)]
+
+
