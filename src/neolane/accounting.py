@@ -1,7 +1,10 @@
 """The metric columns (layout.py) that every simulator accumulates, each rule written once:
 compiled helpers called by the engine kernel in its step loop and by the SUMO backend on
 the states it reads from SUMO. ``out`` is the run's row of layout columns; c a class
-(HUMAN, CAV).
+(HUMAN, CAV). LLVM inlines these small functions into the kernel's step loop; the one
+called per vehicle with a branch (the failure rule) takes scalars only, since numba's
+reference counting of array arguments stays around a branching body (measured: 4-8%
+of the throughput of the mandatory runs).
 
 =====================  =============================================================
 helper                 columns
@@ -11,7 +14,7 @@ vehicle_steps (_step)  SPEED_SUM, VEH_STEPS, SLOW_TIME
 add_distance           DISTANCE (the engine: each vehicle's position when it leaves the
                        road or at the end, it enters at x = 0; the SUMO backend: its
                        speeds integrated over the steps)
-ramp_failure           FAILURES (and the route FAILED)
+fails, add_failure     FAILURES (the route then FAILED)
 release, insert_head   the per-lane insertion queues (FIFO, controller.insertion's speed)
 entered                ENTERED, ROUTED, REDUCED_INSERT
 add_trip, trip_...     TRIPS, TT_SUM, DELAY_SUM, TT_P50, TT_P90 (the engine's trips)
@@ -24,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-from neolane.codes import FAILED, RAMP
+from neolane.codes import RAMP
 from neolane.controller.insertion import insert_speed
 from neolane.controller.phase import TARGET_LANE
 from neolane.layout import (
@@ -86,15 +89,17 @@ def add_distance(out, c, d):
 
 
 @njit(cache=True)
-def ramp_failure(out, route, i, c, lane, x, fail_pos):
-    """Whether vehicle i (class c) fails now: routed (route[i] RAMP) and not in TARGET_LANE
-    at or past fail_pos (ramp_pos - fail_offset [m]) at position x [m]; then its route
-    becomes FAILED and FAILURES counts it."""
-    if route[i] == RAMP and lane != TARGET_LANE and x >= fail_pos:
-        route[i] = FAILED
-        out[c * N_PER_CLASS + FAILURES] += 1.0
-        return True
-    return False
+def fails(route, lane, x, fail_pos):
+    """Whether a vehicle of route ``route`` in lane ``lane`` at position x [m] fails now:
+    routed (RAMP) and not in TARGET_LANE at or past fail_pos (ramp_pos - fail_offset [m]).
+    Its route then becomes FAILED, add_failure counts it."""
+    return route == RAMP and lane != TARGET_LANE and x >= fail_pos
+
+
+@njit(cache=True)
+def add_failure(out, c):
+    """A failed vehicle of class c (fails): FAILURES."""
+    out[c * N_PER_CLASS + FAILURES] += 1.0
 
 
 @njit(cache=True)

@@ -5,8 +5,9 @@ arrival i has id i + 1). Each lane keeps ``order[lane, 1:cnt[lane] + 1]``, its v
 ids sorted by decreasing position, between two sentinels; the order is kept incrementally
 (vehicles never pass each other within a lane; lane changes and insertions insert at the
 sorted place), so every neighbour query is a pointer walk or a binary search, never
-O(N^2). Helpers called per vehicle take scalars and tuples only: passing arrays to
-functions costs atomic reference counting in every call.
+O(N^2). Helpers called per vehicle take scalars and tuples, or are small enough for LLVM
+to inline (neolane.accounting's, which write the metric columns): passing arrays to a
+function that stays a call costs atomic reference counting in every call.
 
 One step of length dt is a sequence of named phases, the methods of the reference stepper
 (neolane.reference._Run) one to one, so the two can be read side by side (the rules are in
@@ -45,10 +46,10 @@ import numpy as np
 from numba import njit, prange
 
 from neolane.accounting import (
-    add_distance, add_trip, entered, insert_head, lane_change, ramp_failure, release,
+    add_distance, add_failure, add_trip, entered, fails, insert_head, lane_change, release,
     run_columns, trip_quantiles, vehicle_step,
 )
-from neolane.codes import INCIDENT, RAMP
+from neolane.codes import FAILED, INCIDENT, RAMP
 from neolane.controller.broadcast import BC_SPEEDS, update_broadcast
 from neolane.controller.idm import idm_accel
 from neolane.controller.phase import TARGET_LANE, lane_change_phase
@@ -381,7 +382,9 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                                                    ramp_pos / v0s[i], trip_tt, trip_cls,
                                                    n_trips)
                             continue
-                        ramp_failure(out, route, i, cls[i], ln, xn, fail_pos)
+                        if fails(route[i], ln, xn, fail_pos):
+                            route[i] = FAILED
+                            add_failure(out, cls[i])
                     kept += 1
                     order[ln, kept] = i
                 cnt[ln] = kept

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from neolane.accounting import lane_change, ramp_failure
+from neolane.accounting import add_failure, fails, lane_change
 from neolane.backends.sumo.access import edge_index, import_sumo
 from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step
 from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, empty_broadcast
 from neolane.controller.record import pack_run, pack_weights
 from neolane.layout import (
-    CAV, EXITED_RAMP, FAILURES, HUMAN, INCIDENT, LANE_CHANGES, MAIN, N_METRICS,
+    CAV, EXITED_RAMP, FAILED, FAILURES, HUMAN, INCIDENT, LANE_CHANGES, MAIN, N_METRICS,
     N_PER_CLASS, RAMP,
 )
 from neolane.settings import ParamError, RunSpec
@@ -278,7 +278,9 @@ class NeoController:
             if not self.controlled[i]:
                 continue
             vid = self.names[i]
-            if ramp_failure(self.metrics, self.route, i, self.cls[i], lanes[j], xs[j], x_fail):
+            if fails(self.route[i], lanes[j], xs[j], x_fail):
+                self.route[i] = FAILED
+                add_failure(self.metrics, self.cls[i])
                 self.failed_ids.append(vid)
                 if self.to_ramp[i]:
                     s.vehicle.setRoute(vid, self._main_from(xs[j]))

@@ -19,6 +19,10 @@ def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next
     vehicles on the road; classes/routes/next_change [s]: arrays indexed by id (codes
     HUMAN / CAV / INCIDENT, MAIN / RAMP / FAILED). broadcast: a vector from
     ``neolane.controller.broadcast.empty_broadcast`` updated in place (None: no broadcast).
+    The wish memory (``controller.phase.wish_hold``) starts empty at each call: a change
+    that must first be wanted for a while or accumulate a gain (the realistic preset's
+    keep-right and speed-gain rules) is decided as at the first step of that wish
+    (:class:`NeoController` keeps the memory between steps).
     Returns a list of (id, target lane), already re-checked front to back."""
     ids = np.asarray(ids, np.int64)
     classes = np.asarray(classes, np.int64)
