@@ -25,6 +25,7 @@ LAYERS = (
     ("scenarios",),
     ("settings.resolve",),
     ("controller", "arrivals", "detectors", "sumo_names"),
+    ("accounting", "recording"),  # what every simulator counts and records
     ("engine", "backends", "reference"),  # the simulators
     ("metrics", "io"),
     ("plots",),
