@@ -55,6 +55,8 @@ BOUNDSCHECK_TESTS := tests/test_properties.py \
 	"tests/test_reference_parity.py::test_keep_right_model[cavs-neo-ramp-1]" \
 	"tests/test_lane_change_options.py::test_engine_equals_reference_with_every_option_on[1]" \
 	tests/test_sumo.py::test_decide_lane_changes_without_sumo \
+	tests/test_sumo_decisions.py::test_blocked_vehicle_changes_away_from_a_stopped_incident \
+	tests/test_sumo_decisions.py::test_no_change_into_an_occupied_gap \
 	tests/test_sumo.py::test_run_sumo_shape_and_metrics \
 	tests/test_sumo.py::test_failures_for_routed_vehicles_that_cannot_reach_lane_0
 

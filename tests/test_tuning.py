@@ -219,8 +219,8 @@ GOOD_PARAMS = "lambda_d = { low = 1.0, high = 1000.0, log = true }"
     (GOOD_HEAD, "model = { choices = [\"neo\", \"robot\"] }", None, "params.model.choices"),
     (GOOD_HEAD, 'lambda_d = { low = 1.0, high = 10.0 }\n"cav.lambda_d" = { low = 1.0, high = 5.0 }',
      None, "params.cav.lambda_d: the same setting as params.lambda_d"),
-    (GOOD_HEAD, "\"lc.b_safe\" = { low = 2.0, high = 6.0 }", None,
-     "params.lc.b_safe = 6.0 on the base: lc.b_safe_urgent: must be >= lc.b_safe"),
+    (GOOD_HEAD, "\"incident.pos\" = { low = 100.0, high = 700.0 }", None,
+     "params.incident.pos = 700.0 on the base: incident.pos: must be in [0, 600)"),
     (GOOD_HEAD, "", None, "params: name at least one setting"),
     (GOOD_HEAD, GOOD_PARAMS, 'metric = "avg_speed"\ndirection = "maximize"', "objective.metric"),
     (GOOD_HEAD, GOOD_PARAMS, 'metric = "avg_speed_all"\ndirection = "up"', "objective.direction"),
@@ -271,8 +271,9 @@ def test_example_tune_file_is_valid():
 
 def test_invalid_combination_fails_its_trial_and_counts(tmp_path):
     # each value is valid on the base alone, but b_safe = 6 with b_safe_urgent = 4 breaks
-    # lc.b_safe_urgent >= lc.b_safe: that trial fails with the message, the study goes on
-    base = TINY_BASE + '"lc.b_safe_urgent" = 6.0\n'
+    # lc.b_safe_urgent >= lc.b_safe, which binds with merging on: that trial fails with the
+    # message, the study goes on
+    base = TINY_BASE + '"lc.b_safe_urgent" = 6.0\n"lc.merge_distance" = 200.0\n'
     params = ('"lc.b_safe" = { choices = [3.0, 6.0] }\n'
               '"lc.b_safe_urgent" = { choices = [4.0, 8.0] }')
     tune = read_tune(write(tmp_path, tune_text('name = "x"\ntrials = 8\nruns = 1', params,
