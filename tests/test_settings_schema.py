@@ -19,6 +19,7 @@ from neolane.settings import (
     BY_ALIAS, PER_CLASS, RUN_SETTINGS, SPEC_SETTINGS, ParamError, RunSpec, Setting, resolve,
 )
 from neolane.settings.geometry import Closure, OffRamp, OnRamp
+from neolane.settings.spec import ExtraIncident
 from neolane.settings.table import markdown
 
 BASE = {"scenario": "mandatory", "model": "neo"}  # its default incident: slow
@@ -34,7 +35,8 @@ def other_value(s: Setting, spec: RunSpec):
     if s.entry is not None:  # a list setting: one entry that fits the mandatory road
         return {"road.onramps": (OnRamp(1000.0, 200.0, 400.0),),
                 "road.offramps": (OffRamp(1000.0, 0.1),),
-                "road.closures": (Closure(2, 500.0, 800.0),)}[s.key]
+                "road.closures": (Closure(2, 500.0, 800.0),),
+                "incident.extra": (ExtraIncident("stopped", 2, 900.0, 0.0, 60.0, 300.0),)}[s.key]
     if s.key == "road.ramp_pos":
         return 1800.0
     if s.key == "road.n_lanes":

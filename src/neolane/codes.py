@@ -26,3 +26,6 @@ DOWNSTREAM_SCOPES = ("all", "incident-lane", "leaving")
 """Scopes of the downstream term (``lc.downstream_scope``)."""
 NOISE_SCALINGS = ("sqrt-dt", "per-step")
 """Scalings of the acceleration noise with the step (``idm.noise_scaling``)."""
+V2X_PROFILES = ("ideal", "sidelink", "cellular")
+"""V2X reception profiles (``detection.profile``; their numbers: settings.spec.V2X_PROFILE_VALUES,
+docs/model.md): ideal: every reading vehicle holds every update at once (the paper's)."""

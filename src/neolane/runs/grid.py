@@ -40,7 +40,11 @@ def run_key(spec: RunSpec, seed: int) -> str:
 
 UNKEYED_AT_DEFAULT = (("idm", "v0_spread", 0.0), ("lc", "speed_gain_threshold", 0.0),
                       ("road", "onramps", ()), ("road", "offramps", ()),
-                      ("road", "closures", ()))
+                      ("road", "closures", ()), ("incident", "start", 0.0),
+                      ("incident", "end", None), ("incident", "extra", ()),
+                      ("detection", "profile", "ideal"), ("detection", "latency", 0.0),
+                      ("detection", "loss", 0.0), ("detection", "burst", None),
+                      ("detection", "range", None), ("detection", "max_age", None))
 """Settings added after stores were first written: left out of the run key while at their
 default (the behaviour of the runs before them: the corridor lists while empty), so those
 stores stay valid."""

@@ -159,7 +159,9 @@ def entry_of(cls: type, value, label: str):
     fields = {}
     for s in section_settings(cls, label):
         if s.name not in value:
-            raise ParamError(f"{label}.{s.name}: required ({s.allowed()})")
+            if s.default is REQUIRED:
+                raise ParamError(f"{label}.{s.name}: required ({s.allowed()})")
+            continue
         fields[s.name] = s.check(value[s.name], s.key)
     return cls(**fields)
 

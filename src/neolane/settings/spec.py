@@ -8,11 +8,16 @@ rightmost lane.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
-from neolane.codes import DOWNSTREAM_SCOPES, INCIDENT_KINDS, LANE_CHANGE_MODELS, NOISE_SCALINGS
+from neolane.codes import (
+    DOWNSTREAM_SCOPES, INCIDENT_KINDS, LANE_CHANGE_MODELS, NOISE_SCALINGS, V2X_PROFILES,
+)
 from neolane.settings.geometry import Closure, Geometry, OffRamp, OnRamp
-from neolane.settings.schema import ParamError, Section, is_multiple, section, setting
+from neolane.settings.schema import (
+    REQUIRED, ParamError, Section, is_multiple, section, setting,
+)
 V0_TRUNCATION = 2.0
 """Desired-speed factors are redrawn beyond this many standard deviations (idm.v0_spread)."""
 B_SAFE_URGENT = 4.0
@@ -23,6 +28,15 @@ HORIZON = 1200.0
 """sim.horizon when unset [s] (rounded to whole steps of sim.dt)."""
 PERIOD = 1.0
 """detection.period when unset [s] (rounded to whole steps of sim.dt)."""
+V2X_PROFILE_VALUES = {
+    "ideal": dict(latency=0.0, loss=0.0, range=None, max_age=None),
+    "sidelink": dict(latency=0.1, loss=0.0, range=500.0, max_age=10.0),
+    "cellular": dict(latency=1.0, loss=0.02, range=None, max_age=10.0),
+}
+"""detection.latency [s], loss [-], range [m] (None: the whole road) and max_age [s]
+(None: never discarded) of each V2X profile when unset (docs/model.md, "V2X reception":
+the sources of each number); sidelink's reception also falls with the distance
+(controller.reception.SIDELINK_PRR)."""
 
 
 def whole_steps(value: float, dt: float) -> float:
@@ -299,6 +313,38 @@ class Weights(Section):
 
 
 @dataclass(frozen=True)
+class ExtraIncident(Section):
+    """A further incident vehicle (an entry of incident.extra): as the incident section's,
+    'stopped' stands at ``pos``, 'slow' starts there and drives IDM at ``speed``, from
+    ``start`` to ``end``."""
+
+    LABEL = "incident"
+    kind: str = setting(REQUIRED, "", "stopped or slow", type=str,
+                        choices=INCIDENT_KINDS[1:])
+    lane: int = setting(REQUIRED, "", "its lane (the simulation's)", type=int, range="[0, 16]")
+    pos: float = setting(REQUIRED, "m", "its (initial) position", type=float,
+                         range="[0, 1e6]")
+    speed: float | None = setting(None, "m/s", "desired speed of a slow one (none: 10 m/s "
+                                  "when slow, else 0)", type=float, range="[0, 100]")
+    start: float = setting(0.0, "s", "time it appears", range="[0, 1e6]")
+    end: float | None = setting(None, "s", "time it is removed (none: never)", type=float,
+                                range="(0, 1e6]")
+
+    FOLLOWERS = ("speed",)
+
+    def follow(self) -> dict:
+        return {"speed": SLOW_SPEED if self.kind == "slow" else 0.0}
+
+    def constraints(self) -> None:
+        if self.kind == "slow" and self.speed <= 0.0:
+            raise ParamError("incident.extra: speed must be in (0, 100] for a slow incident, "
+                             "got 0")
+        if self.end is not None and self.end <= self.start:
+            raise ParamError(f"incident.extra: end must be above its start {self.start:g} s, "
+                             f"got {self.end:g}")
+
+
+@dataclass(frozen=True)
 class Incident(Section):
     """The incident vehicle: never changes lanes, never a CAV, no acceleration noise;
     'stopped' stands at ``pos``, 'slow' starts at ``pos`` and drives IDM at ``speed``."""
@@ -314,6 +360,14 @@ class Incident(Section):
         None, "m/s", "desired speed of a slow incident (none: 10 m/s for a slow incident, "
         "else 0)", type=float, range="[0, 100]", compiled=True)
 
+    start: float = setting(0.0, "s", "time it appears at pos (0: there from the start)",
+                           range="[0, 1e6]", compiled=True)
+    end: float | None = setting(None, "s", "time it is removed (none: never)", type=float,
+                                range="(0, 1e6]", compiled=True)
+    extra: tuple = setting(
+        (), "", "further incidents (``[[incident.extra]]``), each with its own kind, lane, "
+        "pos, speed, start and end", entry=ExtraIncident)
+
     FOLLOWERS = ("speed",)
 
     def follow(self) -> dict:
@@ -322,6 +376,17 @@ class Incident(Section):
     def constraints(self) -> None:
         if self.kind == "slow" and self.speed <= 0.0:
             raise ParamError("incident.speed: must be in (0, 100] for a slow incident, got 0")
+        if self.end is not None and self.end <= self.start:
+            raise ParamError(f"incident.end: must be above incident.start = {self.start:g} s, "
+                             f"got {self.end:g}")
+
+    @property
+    def all(self) -> tuple:
+        """Every incident vehicle of the run as an ExtraIncident, this section's first
+        (when its kind is not none), then the extra ones as given."""
+        first = () if self.kind == "none" else (ExtraIncident(
+            self.kind, self.lane, self.pos, self.speed, self.start, self.end),)
+        return first + self.extra
 
 
 @dataclass(frozen=True)
@@ -344,8 +409,45 @@ class Detection(Section):
     queue_gap: float = setting(40.0, "m", "... and closer than this to the vehicle ahead",
                                range="(0, 1e4]", compiled=True)
 
-    FOLLOWERS = ("period",)
-    """period follows sim.dt (resolved by the RunSpec)."""
+    profile: str = setting(
+        "ideal", "", "V2X reception of the broadcast (ideal: every reading vehicle holds "
+        "each update at once; docs/model.md, \"V2X reception\")", choices=V2X_PROFILES,
+        compiled=True)
+    latency: float | None = setting(
+        None, "s", "an update computed at t is received at t + latency (rounded up to whole "
+        "steps sim.dt; none: the profile's)", type=float, range="[0, 600]", compiled=True)
+    loss: float | None = setting(
+        None, "", "probability that a vehicle misses an update (none: the profile's)",
+        type=float, range="[0, 1]", compiled=True)
+    burst: float | None = setting(
+        None, "", "mean length of a loss burst in updates (Gilbert-Elliott; none: "
+        "independent losses)", type=float, range="[1, 1e6]", compiled=True)
+    range: float | None = setting(
+        None, "m", "only vehicles at most this far upstream of a blockage's queue tail "
+        "receive it (none: the profile's; ideal, cellular: the whole road)", type=float,
+        range="(0, 1e6]", compiled=True)
+    max_age: float | None = setting(
+        None, "s", "a vehicle discards a broadcast computed longer ago than this (none: the "
+        "profile's; ideal: never)", type=float, range="(0, 1e6]", compiled=True)
+
+    FOLLOWERS = ("period", "latency", "loss", "range", "max_age")
+    """period follows sim.dt (resolved by the RunSpec), the reception fields the profile."""
+
+    def follow(self) -> dict:
+        return dict(V2X_PROFILE_VALUES[self.profile])
+
+    def constraints(self) -> None:
+        if self.burst is not None and self.loss > self.burst / (1.0 + self.burst):
+            raise ParamError(f"detection.burst: a mean burst of {self.burst:g} updates allows "
+                             f"detection.loss up to {self.burst / (1.0 + self.burst):g}, got "
+                             f"{self.loss:g}")
+
+    @property
+    def ideal(self) -> bool:
+        """Every reading vehicle holds every update at once (no latency, loss, range or
+        age limit): the shared broadcast of the paper's runs."""
+        return (self.latency == 0.0 and self.loss == 0.0 and self.range is None
+                and self.max_age is None and self.profile == "ideal")
 
 
 @dataclass(frozen=True)
@@ -409,20 +511,7 @@ class RunSpec:
         if self.detection.is_unset("period"):
             object.__setattr__(self, "detection", self.detection.resolved(
                 period=whole_steps(PERIOD, self.sim.dt)))
-        inc = self.incident
-        geo = None if self.road.plain else Geometry.of(self)
-        if inc.kind != "none":
-            lanes = self.road.n_lanes if geo is None else geo.n_lanes
-            if inc.lane >= lanes:
-                raise ParamError(f"incident.lane: must be in [0, {lanes - 1}], got {inc.lane}")
-            if inc.pos >= self.road.length:
-                raise ParamError(f"incident.pos: must be in [0, {self.road.length:g}), "
-                                 f"got {inc.pos:g}")
-            if geo is not None and not geo.exists(inc.lane, inc.pos):
-                there = [ln for ln in range(geo.n_lanes) if geo.exists(ln, inc.pos)]
-                raise ParamError(f"incident.lane: lane {inc.lane} does not exist at "
-                                 f"incident.pos = {inc.pos:g} m (lanes there: "
-                                 f"{', '.join(map(str, there))})")
+        self._check_incidents()
         if self.reads_broadcast and not is_multiple(self.detection.period, self.sim.dt):
             raise ParamError(f"detection.period: must be a whole number of steps dt = "
                              f"{self.sim.dt:g} s, got {self.detection.period:g} s")
@@ -435,12 +524,44 @@ class RunSpec:
                              f"{total:g} with demand.routed_share = "
                              f"{self.demand.routed_share:g}, more than 1")
 
+    def _check_incidents(self) -> None:
+        """Each incident vehicle on a lane that exists at its position, on the road, and
+        no two in one lane overlapping (their bodies, veh_len apart) while both exist."""
+        geo = None if self.road.plain else Geometry.of(self)
+        lanes = self.road.n_lanes if geo is None else geo.n_lanes
+        first = self.incident.kind != "none"
+        names = (["incident"] if first else []) + [
+            f"incident.extra[{i}]" for i in range(len(self.incident.extra))]
+        incs = self.incident.all
+        for name, inc in zip(names, incs):
+            if inc.lane >= lanes:
+                raise ParamError(f"{name}.lane: must be in [0, {lanes - 1}], got {inc.lane}"
+                                 )
+            if inc.pos >= self.road.length:
+                raise ParamError(f"{name}.pos: must be in [0, {self.road.length:g}), "
+                                 f"got {inc.pos:g}")
+            if geo is not None and not geo.exists(inc.lane, inc.pos):
+                there = [ln for ln in range(geo.n_lanes) if geo.exists(ln, inc.pos)]
+                raise ParamError(f"{name}.lane: lane {inc.lane} does not exist at "
+                                 f"{name}.pos = {inc.pos:g} m (lanes there: "
+                                 f"{', '.join(map(str, there))})")
+        length = self.idm.length
+        for j, b in enumerate(incs):
+            for i, a in enumerate(incs[:j]):
+                apart = abs(a.pos - b.pos) < length
+                together = (a.start < (math.inf if b.end is None else b.end)
+                            and b.start < (math.inf if a.end is None else a.end))
+                if a.lane == b.lane and apart and together:
+                    raise ParamError(f"{names[j]}.pos: overlaps {names[i]} in lane {b.lane} "
+                                     f"({a.pos:g} m and {b.pos:g} m are closer than "
+                                     f"idm.length = {length:g} m while both exist)")
+
     @property
     def reads_broadcast(self) -> bool:
         """There is a blockage (an incident vehicle, or a closure: docs/model.md, "Corridor
         roads") and some class reads its broadcast (the one place this is decided: the
         engine, the SUMO backend and the reference all ask here)."""
-        blocked = self.incident.kind != "none" or bool(self.road.closures)
+        blocked = bool(self.incident.all) or bool(self.road.closures)
         return blocked and (self.human.uses_broadcast or self.cav.uses_broadcast)
 
     def replace(self, **changes) -> "RunSpec":
