@@ -110,11 +110,9 @@ def test_cli_exits_2_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err == ("neolane: error: road.onramps[0].length: must be a number in (0, 1e+06], "
                    "got 0\n")
-    assert main(["run", "onramp", "--set", "road.onramps=[{pos=1, length=2, inflow=3}]"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1
-    assert "road.onramps: a list of tables is not set with --set; write it in a config file" \
-        in err and "[[road.onramps]] tables of pos, length, inflow" in err
+    assert main(["run", "onramp", "--set", "road.onramps=[{pos=1, length=0, inflow=3}]"]) == 2
+    assert capsys.readouterr().err == ("neolane: error: road.onramps[0].length: must be a "
+                                       "number in (0, 1e+06], got 0\n")
 
 
 # -- checks across entries and sections -----------------------------------------------------

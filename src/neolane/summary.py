@@ -1,6 +1,6 @@
 """The summary of many seeds of one run (``neolane run``): every seed's metrics simulated
 in bounded batches, their means and intervals, printed as a table or as JSON (with the
-road's geometry)."""
+road's geometry, the incidents and the V2X reception)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import math
 
 RUN_BATCH_PER_THREAD = 64
 """Runs per thread simulated at a time (memory stays bounded)."""
+RECEPTION = ("profile", "latency", "loss", "burst", "range", "max_age")
+"""The detection settings of the V2X reception (docs/model.md, "V2X reception")."""
 
 
 def simulate_summaries(spec, seeds: range, opts, progress: bool):
@@ -93,13 +95,21 @@ def format_table(summary: dict) -> str:
 def json_head(spec, opts, summary: dict) -> dict:
     """The head of ``neolane run --json``: the run options, the spec, the road's geometry
     (``road``: its lanes as [lane, start_m, end_m] stretches, entrances, ramps and closures;
-    settings.geometry.Geometry.road_json) and the summary over seeds."""
+    settings.geometry.Geometry.road_json), every incident vehicle (``incidents``:
+    Incident.all, the incident section's first; times in s, end null: never), the
+    resolved V2X reception (``reception``: the profile's values where unset, null: none;
+    ``ideal``: the paper's shared broadcast) and the summary over seeds."""
     import dataclasses
 
     from neolane.settings.geometry import Geometry
 
+    det = spec.detection
+    reception = {name: getattr(det, name) for name in RECEPTION} | {"ideal": det.ideal}
     return {"options": dataclasses.asdict(opts), "spec": spec.to_dict(),
-            "road": Geometry.of(spec).road_json(), "summary": summary}
+            "road": Geometry.of(spec).road_json(),
+            "incidents": [dataclasses.asdict(e) for e in spec.incident.all],
+            "reception": reception, "summary": summary}
+
 
 
 def _clean(obj):

@@ -37,7 +37,7 @@ import numpy as np
 from neolane.errors import OutputError, StoreError, one_line
 from neolane.runs.grid import UNKEYED_AT_DEFAULT
 from neolane.metrics import CLASS_NAMES, metric_names
-from neolane.settings import SPEC_SETTINGS, ParamError
+from neolane.settings import BY_KEY, SPEC_SETTINGS, ParamError
 
 SQL_TYPES = {float: "DOUBLE", int: "BIGINT", bool: "BOOLEAN", str: "VARCHAR", tuple: "VARCHAR"}
 """The SQL type of a setting's column by its type (a list setting: its JSON text)."""
@@ -71,10 +71,11 @@ def _columns() -> list[tuple[str, str]]:
 
 COLUMNS = _columns()
 COLUMN_NAMES = [c for c, _ in COLUMNS]
-ADDED_SETTINGS = {s.column: s.stored(s.default) for s in SPEC_SETTINGS
-                  if (s.section, s.name, s.default) in UNKEYED_AT_DEFAULT}
-"""Columns of settings added after stores were first written -> the default the runs of
-an older store ran with: such a store gets them (Store._add_columns)."""
+ADDED_SETTINGS = {BY_KEY[f"{section}.{name}"].column: BY_KEY[f"{section}.{name}"].stored(value)
+                  for section, name, value in UNKEYED_AT_DEFAULT}
+"""Columns of settings added after stores were first written -> the value the runs of an
+older store ran with (runs.grid.UNKEYED_AT_DEFAULT: a follower's resolved default, e.g.
+detection.latency 0 s of the profile ideal): such a store gets them (Store._add_columns)."""
 ADDED_METRICS = {f"{m}_{c}": (math.nan if m == "onramp_stop_rate" else 0.0)
                  for m in ("onramp_entered", "onramp_stops", "onramp_stop_rate",
                            "closure_stops", "end_wait_time") for c in CLASS_NAMES}
@@ -85,7 +86,10 @@ EXPORT_SUFFIXES = (".csv", ".parquet")
 
 
 def _literal(value) -> str:
-    """An SQL literal of a number, bool or string (NaN as the string DuckDB casts)."""
+    """An SQL literal of a number, bool, string or None (NULL; NaN as the string DuckDB
+    casts)."""
+    if value is None:
+        return "NULL"
     if isinstance(value, float) and math.isnan(value):
         return "'NaN'"
     return repr(value)

@@ -16,7 +16,7 @@ from neolane import scenarios
 from neolane.settings import BY_KEY, SECTIONS, SPEC_SETTINGS, RunOptions, RunSpec
 from neolane.settings.flat import apply, layer
 from neolane.settings.run import PRESETS_DIR
-from neolane.settings.schema import ParamError, entry_fields
+from neolane.settings.schema import ParamError
 
 SIMULATION_OPTIONS = ("scenario", "model", "preset", "seeds", "seed", "backend",
                       "sumo_insertion")
@@ -64,18 +64,14 @@ def load_toml(path: str, what: str = "config") -> dict:
 
 def parse_assignment(text: str) -> dict:
     """``section.field=value`` (the value read as TOML, else as a string) -> one flat
-    entry."""
+    entry. A list setting's value is a TOML array of inline tables
+    (``incident.extra=[{kind = "stopped", lane = 1, pos = 900.0}]``) or its JSON text."""
     key, sep, raw = text.partition("=")
     section, dot, field = key.strip().partition(".")
     if not sep or not dot or not field:
         raise ParamError(f"set: expected section.field=value, got {text!r}")
     if section not in SECTIONS:
         raise ParamError(f"set: SECTION must be one of {', '.join(SECTIONS)}, got {section!r}")
-    target = BY_KEY.get(f"{section}.{field}")
-    if target is not None and target.entry is not None:
-        raise ParamError(f"{target.key}: a list of tables is not set with --set; write it in "
-                         f"a config file (--config) as [[{target.key}]] tables of "
-                         f"{', '.join(entry_fields(target.entry))}")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:

@@ -163,7 +163,12 @@ def entry_of(cls: type, value, label: str):
                 raise ParamError(f"{label}.{s.name}: required ({s.allowed()})")
             continue
         fields[s.name] = s.check(value[s.name], s.key)
-    return cls(**fields)
+    try:
+        return cls(**fields)
+    except ParamError as e:  # a check across its fields: named by the entry's index
+        text, prefix = str(e), f"{cls.LABEL}."
+        raise ParamError(label + text[len(prefix) - 1:] if text.startswith(prefix) else text
+                         ) from None
 
 
 def _number(value, typ: type):

@@ -28,6 +28,10 @@ HORIZON = 1200.0
 """sim.horizon when unset [s] (rounded to whole steps of sim.dt)."""
 PERIOD = 1.0
 """detection.period when unset [s] (rounded to whole steps of sim.dt)."""
+MAX_BLOCKAGES = 63
+"""Most blockages (incident vehicles and closures) a run may hold: the reception draws of
+an update take 64 sub-stream indices per vehicle, one for the loss and one per blockage
+(docs/model.md, "V2X reception")."""
 V2X_PROFILE_VALUES = {
     "ideal": dict(latency=0.0, loss=0.0, range=None, max_age=None),
     "sidelink": dict(latency=0.1, loss=0.0, range=500.0, max_age=10.0),
@@ -318,7 +322,7 @@ class ExtraIncident(Section):
     'stopped' stands at ``pos``, 'slow' starts there and drives IDM at ``speed``, from
     ``start`` to ``end``."""
 
-    LABEL = "incident"
+    LABEL = "incident.extra"
     kind: str = setting(REQUIRED, "", "stopped or slow", type=str,
                         choices=INCIDENT_KINDS[1:])
     lane: int = setting(REQUIRED, "", "its lane (the simulation's)", type=int, range="[0, 16]")
@@ -337,10 +341,10 @@ class ExtraIncident(Section):
 
     def constraints(self) -> None:
         if self.kind == "slow" and self.speed <= 0.0:
-            raise ParamError("incident.extra: speed must be in (0, 100] for a slow incident, "
+            raise ParamError(f"{self.LABEL}.speed: must be in (0, 100] for a slow incident, "
                              "got 0")
         if self.end is not None and self.end <= self.start:
-            raise ParamError(f"incident.extra: end must be above its start {self.start:g} s, "
+            raise ParamError(f"{self.LABEL}.end: must be above its start {self.start:g} s, "
                              f"got {self.end:g}")
 
 
@@ -512,6 +516,11 @@ class RunSpec:
             object.__setattr__(self, "detection", self.detection.resolved(
                 period=whole_steps(PERIOD, self.sim.dt)))
         self._check_incidents()
+        blockages = len(self.incident.all) + len(self.road.closures)
+        if blockages > MAX_BLOCKAGES:
+            name = "incident.extra" if self.incident.extra else "road.closures"
+            raise ParamError(f"{name}: a run holds at most {MAX_BLOCKAGES} blockages (incident "
+                             f"vehicles and road.closures together), got {blockages}")
         if self.reads_broadcast and not is_multiple(self.detection.period, self.sim.dt):
             raise ParamError(f"detection.period: must be a whole number of steps dt = "
                              f"{self.sim.dt:g} s, got {self.detection.period:g} s")

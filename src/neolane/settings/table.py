@@ -32,10 +32,12 @@ def markdown() -> str:
              "`--alias` flags. `compiled`: read by the compiled simulators (a field of the run "
              "record, or a column of the per-class matrix for `human` and `cav`). Scenarios and "
              "`--model` presets may set other values than the defaults below. A list setting "
-             "(`road.onramps`, `road.offramps`, `road.closures`) is a TOML array of tables "
-             "(`[[road.onramps]]` with the fields of the rows `road.onramps[i].*` below), "
-             "given in a config file or a sweep, not with `--set`; its store column holds it "
-             "as compact JSON text.", ""]
+             "(`road.onramps`, `road.offramps`, `road.closures`, `incident.extra`) is a TOML "
+             "array of tables (`[[road.onramps]]` with the fields of the rows "
+             "`road.onramps[i].*` below) in a config file or a sweep, and with `--set` an "
+             "array of inline tables (`--set 'incident.extra=[{kind = \"stopped\", lane = 1, "
+             "pos = 900.0}]'`) or its JSON text; its store column holds it as compact JSON "
+             "text.", ""]
     header = "| setting | alias / column | unit | allowed | default | compiled | meaning |"
     lines += ["## Run options", "", header, "|---|---|---|---|---|---|---|"]
     for s in RUN_SETTINGS:
