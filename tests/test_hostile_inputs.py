@@ -187,6 +187,28 @@ CASES = [
          "record_every: must be a whole number of steps dt = 0.25 s, got 1e-09 s"),
     Case("15", "", ["run", "discretionary", "--record-every", "nan", "--plot", "t.png"],
          "record_every: must be a number in (0, 1e+06]"),
+    # issue 25: the reception and the incidents' lifetimes
+    *[Case("25", "", ["run", "discretionary", "--set", f"detection.{name}={value}", *SLOW],
+           f"detection.{name}: must be a number in {allowed}, or none, got {value}")
+      for name, value, allowed in (("latency", "-1", "[0, 600]"), ("latency", "inf", "[0, 600]"),
+                                   ("latency", "nan", "[0, 600]"), ("loss", "1.5", "[0, 1]"),
+                                   ("loss", "-0.1", "[0, 1]"), ("range", "inf", "(0, 1e+06]"))],
+    Case("25", "", ["run", "discretionary", "--set", "incident.start=300", "--set",
+                    "incident.end=100", *SLOW],
+         "incident.end: must be above incident.start = 300 s, got 100"),
+    Case("25", "c.toml: [[incident.extra]] ending before it starts", ["run", "--config", "c.toml"],
+         "incident.extra[0].end: must be above its start 300 s, got 100",
+         {"c.toml": b'scenario = "discretionary"\nseeds = 100000\n[[incident.extra]]\n'
+                    b'kind = "stopped"\nlane = 1\npos = 900.0\nstart = 300.0\nend = 100.0\n'}),
+    Case("25", "", ["run", "discretionary", "--set",
+                    "incident.extra=[{kind = \"stopped\", lane = 0, pos = 1497.0}]", *SLOW],
+         "incident.extra[0].pos: overlaps incident in lane 0 (1500 m and 1497 m are closer than "
+         "idm.length = 5 m while both exist)"),
+    Case("25", "c.toml: 64 incident vehicles", ["run", "--config", "c.toml"],
+         "incident.extra: a run holds at most 63 blockages",
+         {"c.toml": b'scenario = "discretionary"\nseeds = 100000\n' + b"".join(
+             b'[[incident.extra]]\nkind = "stopped"\nlane = %d\npos = %d.0\n' % (i % 3, 10 * (i // 3))
+             for i in range(63))}),
     # siblings
     Case("-", "", ["run", "--config", "missing.toml"], "config: file not found: missing.toml"),
     Case("-", "", ["run", "discretionary", "--inflow", "abc"], "argument --inflow: invalid"),
@@ -332,7 +354,8 @@ def reliability_page(outcomes: list[Outcome]) -> str:
         "fresh folder holding the files named under *given*; every case must also leave each "
         "of those files byte-identical and create nothing, and be refused within seconds: the "
         f"cases with `{' '.join(SLOW)}` would simulate for half an hour, so their checks run "
-        "before any simulation. Defect numbers are those of issue 13 ('-': a sibling).",
+        "before any simulation. Defect numbers are those of issue 13 ('-': a sibling; 25: the "
+        "reception and incident settings of issue 25).",
         "",
         "The rule: **a refused command changes nothing the user has, every bad input gets exit "
         "code 2 and one line naming the problem, and memory stays bounded for any legal "
