@@ -1,5 +1,5 @@
-"""Command line: ``neolane run | reproduce | ablations | sensitivity | report | presets |
-scenarios | sweep | tune | results | view | replay``. This module is the registry of the
+"""Command line: ``neolane run | reproduce | ablations | sensitivity | robustness | report |
+presets | scenarios | sweep | tune | results | view | replay``. This module is the registry of the
 commands (each command package registers its parsers and handlers: runs.command,
 paper.command, tuning.command, viewer.command) and owns ``run``, ``presets`` and
 ``scenarios``.
@@ -30,8 +30,8 @@ from neolane.settings.schema import is_multiple
 from neolane.tuning import command as tuning_command
 from neolane.viewer import command as view_command
 
-COMMANDS = ("run", "reproduce", "ablations", "sensitivity", "report", "presets", "scenarios",
-            "sweep", "tune", "results", "view", "replay")
+COMMANDS = ("run", "reproduce", "ablations", "sensitivity", "robustness", "report", "presets",
+            "scenarios", "sweep", "tune", "results", "view", "replay")
 """The commands, in the order ``neolane --help`` lists them."""
 
 

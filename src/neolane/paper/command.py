@@ -1,4 +1,4 @@
-"""``neolane reproduce | ablations | sensitivity | report``: the parsers and handlers of
+"""``neolane reproduce | ablations | sensitivity | robustness | report``: the parsers and handlers of
 the paper's programme."""
 
 from __future__ import annotations
@@ -12,7 +12,10 @@ from neolane.settings.run import MAX_SEEDS, PRESETS
 STUDIES = {"ablations": "NEO with each of its components removed or re-weighted "
                         "(paper.ablations; default 100 runs per point)",
            "sensitivity": "one choice the paper leaves open at a time (the sweep files of "
-                          "paper/sweeps; default 30 runs)"}
+                          "paper/sweeps; default 30 runs)",
+           "robustness": "one degradation of the V2X reception (latency, loss, range, "
+                         "profile) or an incident that clears mid-run at a time (the sweep "
+                         "files of paper/sweeps/robustness; default 30 runs)"}
 """The studies around the paper's findings and what each varies."""
 
 
@@ -57,12 +60,12 @@ def add_study_parser(sub, study: str) -> None:
 
 
 def add_report_parser(sub) -> None:
-    p = sub.add_parser("report", help="write reproduction.md, ablations.md, sensitivity.md "
-                       "from preset folders",
+    p = sub.add_parser("report", help="write reproduction.md, ablations.md, sensitivity.md, "
+                       "robustness.md from preset folders",
                        description="Write reproduction.md (the presets side by side), "
-                                   "ablations.md and sensitivity.md, with their figures, "
-                                   "from the folders of `neolane reproduce/ablations/"
-                                   "sensitivity --out DIR`, one folder per preset.")
+                                   "ablations.md, sensitivity.md and robustness.md, with their "
+                                   "figures, from the folders of `neolane reproduce/ablations/"
+                                   "sensitivity/robustness --out DIR`, one folder per preset.")
     p.add_argument("folders", nargs="+", metavar="DIR")
     p.add_argument("--out", default="docs", help="output folder (default: docs/)")
     p.set_defaults(handler=cmd_report)
@@ -126,7 +129,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    """``neolane ablations | sensitivity``: a study's rows into a preset's folder."""
+    """``neolane ablations | sensitivity | robustness``: a study's rows into a preset's
+    folder."""
     import time
 
     from neolane.outputs import check_out_folder
@@ -162,7 +166,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     written = pages.write_pages(folders, Path(args.out), "neolane report "
                                 + " ".join(args.folders) + f" --out {args.out}")
     if not written:
-        raise ParamError("folders: no study found (run neolane reproduce, ablations or "
-                         "sensitivity --out DIR first)")
+        raise ParamError("folders: no study found (run neolane reproduce, ablations, "
+                         "sensitivity or robustness --out DIR first)")
     print("wrote " + ", ".join(map(str, written)))
     return 0

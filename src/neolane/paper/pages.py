@@ -1,15 +1,16 @@
 """The documentation pages of the studies, from the preset folders that hold them:
 ``reproduction.md`` (both presets' findings side by side, each failing verdict with the
 ablation or sensitivity row that explains it), ``ablations.md`` (table, figure, which
-component carries each finding) and ``sensitivity.md`` (the verdict matrix). Every number
-is computed from the stores; nothing is typed in."""
+component carries each finding), ``sensitivity.md`` (the verdict matrix) and
+``robustness.md`` (matrix, figure, the worst degradation each finding survives). Every
+number is computed from the stores; nothing is typed in."""
 
 from __future__ import annotations
 
 import shutil
 from pathlib import Path
 
-from neolane.paper import ablations
+from neolane.paper import ablations, robustness
 from neolane.paper.report import FINDING_NAMES, KEY_NUMBERS, findings
 from neolane.paper.studies import read_reproduction, read_rows
 from neolane.paper.variations import (
@@ -70,6 +71,43 @@ def sensitivity_page(folders: list[Path], out: Path, command: str) -> str | None
             lines += ["", "Verdicts that some variation changes:", ""]
             lines += [f"- {name}: {', '.join(labels)}" for name, labels in moved.items()]
         lines.append("")
+    return "\n".join(lines)
+
+
+def robustness_page(folders: list[Path], out: Path, command: str) -> str | None:
+    """``robustness.md`` and its figure (``out/figures/robustness.png``) for the presets
+    whose folders hold the study, or None."""
+    studies = [(f, *s) for f in folders if (s := read_rows(f, "robustness"))]
+    if not studies:
+        return None
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    paths = robustness.figure({p: rows for _, p, _, rows in studies}, out / "figures")
+    labels = "; ".join(f"{title}: {label}" for title, label, _ in robustness.QUANTITIES)
+    lines = ["# Robustness of the findings to the V2X reception and to an incident that "
+             "clears", "",
+             f"Pages written by `{command}`. One degradation at a time is applied to the "
+             "preset (rows: setting = value; the shipped sweep files "
+             "`src/neolane/paper/sweeps/robustness/*.toml`; docs/model.md, \"V2X reception\" "
+             "and \"Incidents with a lifetime and several incidents\"): the broadcast's "
+             "latency, loss and range (each alone, the others ideal), the named V2X profiles, "
+             "and the incident removed at 600 s, half the horizon. The reception rows "
+             "(`detection.*`) change NEO's runs only, since only NEO reads the broadcast; the "
+             "incident that clears changes every run, the human-only baselines included "
+             "(gains stay paired under the same settings).", "", RULES, "",
+             f"![Robustness to the V2X reception](figures/{paths[0].name})", "",
+             f"The figure, per preset (one line each, 95% intervals over seeds): {labels}; "
+             "against the latency, the loss and the range (the whole road first).", ""]
+    for folder, preset, n_runs, rows in studies:
+        lines += [f"## Preset `{preset}`", "", _stored_by("robustness", folder, preset, n_runs),
+                  _design_text(n_runs), "", CELLS, "", matrix(rows), "",
+                  "The worst degradation under which each finding still holds: along each "
+                  "axis, from the least degraded value, a finding holds up to a value when "
+                  "its verdict is *holds* there and at every less degraded value.", "",
+                  robustness.worst_table(rows), ""]
+        keep, done = robust(rows), sum(r.complete for r in rows)
+        scope = "" if done == len(rows) else f" (of the {done} complete rows of {len(rows)})"
+        lines += [f"Findings that hold under every degradation{scope}: "
+                  + (", ".join(keep) if keep else "none") + ".", ""]
     return "\n".join(lines)
 
 
@@ -197,7 +235,7 @@ def _why(name: str, verdict: str, studies: list) -> str | None:
 
 
 PAGES = {"reproduction": reproduction_page, "ablations": ablations_page,
-         "sensitivity": sensitivity_page}
+         "sensitivity": sensitivity_page, "robustness": robustness_page}
 
 
 def write_pages(folders: list[Path], out: Path, command: str,

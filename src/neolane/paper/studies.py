@@ -1,8 +1,8 @@
-"""The studies beside the reproduction (ablations, sensitivity): their runs, and their rows
-read back from a preset's result folder.
+"""The studies beside the reproduction (ablations, sensitivity, robustness): their runs, and
+their rows read back from a preset's result folder.
 
 A preset's folder (``neolane reproduce --out DIR``) holds one store, ``results.duckdb``,
-shared by the reproduction and both studies: a row's unchanged points are runs the
+shared by the reproduction and the studies: a row's unchanged points are runs the
 reproduction already made (the study design is a subset of the paper's grid), so they
 are simulated once. Each study leaves ``STUDY.json`` (its preset and runs per point) beside
 the store, for ``neolane report``.
@@ -14,7 +14,7 @@ from pathlib import Path
 
 from neolane.paper import ablations
 from neolane.paper import experiments as paper
-from neolane.paper import sensitivity
+from neolane.paper import robustness, sensitivity
 from neolane.runs.store import Store
 from neolane.paper.variations import (
     STUDY_DESIGN, Row, check_rows, read_study_file, study_runs, write_study_file,
@@ -23,9 +23,10 @@ from neolane.settings import ParamError
 from neolane.settings.run import MAX_SEEDS, PRESETS
 
 STORE = "results.duckdb"
-STUDIES = ("ablations", "sensitivity")
+STUDIES = ("ablations", "sensitivity", "robustness")
 DEFAULT_RUNS = {"ablations": 100}
-"""Runs per point of a study when none is given (sensitivity: its sweep files')."""
+"""Runs per point of a study when none is given (sensitivity, robustness: their sweep
+files')."""
 
 
 def rows_of(study: str) -> tuple[list, int]:
@@ -34,6 +35,8 @@ def rows_of(study: str) -> tuple[list, int]:
         return list(ablations.ABLATIONS), DEFAULT_RUNS["ablations"]
     if study == "sensitivity":
         return sensitivity.variations()
+    if study == "robustness":
+        return robustness.variations()
     raise ValueError(f"study: must be one of {', '.join(STUDIES)}, got {study!r}")
 
 

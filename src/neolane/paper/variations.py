@@ -5,7 +5,8 @@ A :class:`Variation` changes some settings at the points of a Design (all points
 those whose runs NEO drives); a point it does not change is the preset's own run, with the
 same key, so it is simulated once and shared by every row. Ablations (paper.ablations)
 change NEO's weights; the sensitivity study (paper.sensitivity) changes the choices the
-paper leaves open. A row is read on the runs it names only, so its baselines are the
+paper leaves open; the robustness study (paper.robustness) degrades the broadcast's
+reception and lets the incident clear. A row is read on the runs it names only, so its baselines are the
 human-only runs under the same settings (the pairing of the paper's experiments).
 """
 
@@ -146,7 +147,7 @@ def write_study_file(out: Path, study: str, preset: str, n_runs: int, **extra) -
 def check_folder(folder: Path, preset: str) -> None:
     """ParamError when ``folder`` holds a study of another preset (one folder, one preset:
     its pages pair the reproduction with the studies found beside it)."""
-    for study in ("reproduce", "ablations", "sensitivity"):
+    for study in ("reproduce", "ablations", "sensitivity", "robustness"):
         info = read_study_file(folder, study)
         if info is not None and info["preset"] != preset:
             raise ParamError(f"out: {folder} holds the {study} runs of the preset "
