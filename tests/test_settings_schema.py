@@ -297,5 +297,5 @@ def test_run_json_carries_every_incident_and_the_reception(capsys):
         {"kind": "stopped", "lane": 0, "pos": 1500.0, "speed": 0.0, "start": 0.0, "end": 600.0},
         {"kind": "slow", "lane": 1, "pos": 200.0, "speed": 10.0, "start": 0.0, "end": None}]
     assert out["reception"] == {"profile": "sidelink", "latency": 0.1, "loss": 0.0,
-                                "burst": None, "range": 500.0, "max_age": 10.0,
+                                "burst": None, "range": 500.0, "max_age": 20.0,
                                 "ideal": False}

@@ -34,8 +34,8 @@ an update take 64 sub-stream indices per vehicle, one for the loss and one per b
 (docs/model.md, "V2X reception")."""
 V2X_PROFILE_VALUES = {
     "ideal": dict(latency=0.0, loss=0.0, range=None, max_age=None),
-    "sidelink": dict(latency=0.1, loss=0.0, range=500.0, max_age=10.0),
-    "cellular": dict(latency=1.0, loss=0.02, range=None, max_age=10.0),
+    "sidelink": dict(latency=0.1, loss=0.0, range=500.0, max_age=20.0),
+    "cellular": dict(latency=1.0, loss=0.02, range=None, max_age=20.0),
 }
 """detection.latency [s], loss [-], range [m] (None: the whole road) and max_age [s]
 (None: never discarded) of each V2X profile when unset (docs/model.md, "V2X reception":
