@@ -207,7 +207,8 @@ CASES = [
     Case("25", "c.toml: 64 incident vehicles", ["run", "--config", "c.toml"],
          "incident.extra: a run holds at most 63 blockages",
          {"c.toml": b'scenario = "discretionary"\nseeds = 100000\n' + b"".join(
-             b'[[incident.extra]]\nkind = "stopped"\nlane = %d\npos = %d.0\n' % (i % 3, 10 * (i // 3))
+             b'[[incident.extra]]\nkind = "stopped"\nlane = %d\npos = %d.0\n'
+             % (i % 3, 10 * (i // 3))
              for i in range(63))}),
     # siblings
     Case("-", "", ["run", "--config", "missing.toml"], "config: file not found: missing.toml"),

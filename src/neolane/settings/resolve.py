@@ -13,7 +13,7 @@ import dataclasses
 import tomllib
 
 from neolane import scenarios
-from neolane.settings import BY_KEY, SECTIONS, SPEC_SETTINGS, RunOptions, RunSpec
+from neolane.settings import SECTIONS, SPEC_SETTINGS, RunOptions, RunSpec
 from neolane.settings.flat import apply, layer
 from neolane.settings.run import PRESETS_DIR
 from neolane.settings.schema import ParamError
