@@ -9,16 +9,22 @@ lane at x = 0 or the start of an on-ramp's acceleration lane), departSpeed ``des
 routed arrival on a route ending on its own off-ramp; FCD every ``FCD_PERIOD`` and
 SUMO's lane-change output, read back as neolane's lanes and positions.
 
-Engine side: ``lc_yardstick.engine_recorded`` (``engine.simulate_recorded`` of
-``runs.grid.make_run(point + {"preset": NAME}, seed)``, recorded every ``FCD_PERIOD``) for
-each ``--preset``; it needs the engine's corridor roads. Every run, either simulator, is
-checked: every FCD row lies on a lane that exists at its position (Geometry's stretches,
-closed at their end), else the run is listed under "Checks that failed".
+SUMO drives the first engine column's drivers: with ``idm.v0_spread > 0`` (the
+``realistic`` preset) each vehicle's speedFactor is its driver's ``v0_i / v0``, as in
+``lc_yardstick``.
 
-The roads are the registered scenarios ``onramp``, ``lane-closure`` and ``corridor``;
-while ``make_run`` does not know them, :data:`ROADS` builds them on the ``discretionary``
-scenario without incident (docs/model.md, "Corridor roads"). A case's ``ramp_inflow``
-replaces every on-ramp's inflow [veh/h].
+Engine side, for each ``--preset``: ``engine.simulate_recorded`` of
+``runs.grid.make_run(point + {"preset": NAME}, seed)`` (the registered scenarios
+``onramp``, ``lane-closure``, ``corridor``; a case's ``ramp_inflow`` replaces every
+on-ramp's inflow [veh/h]), recorded every ``FCD_PERIOD``, with a virtual loop detector
+(``neolane.detectors``, all lanes, ``INTERVAL`` s) at each bottleneck's discharge position.
+Both simulators are measured up to the horizon: SUMO's demand and run end there, and the
+rows of a preset's drain after it (``sim.drain``) are left out. Every run, either
+simulator, is checked (failures listed under "Checks that failed"): every FCD row lies on
+a lane that exists at its position (Geometry's stretches, closed at their end); SUMO: no
+collision, every vehicle left on its route's last edge; engine: its lane-change log
+holds as many changes as its kernel counted, and its detectors give the discharge flow
+of its FCD within ``DETECTOR_AGREEMENT``.
 
 The same code measures both simulators (the incident vehicle, id 0, left out):
 
@@ -42,17 +48,26 @@ The same code measures both simulators (the incident vehicle, id 0, left out):
 
 Over seeds: proportions pooled with the seed-clustered Wilson interval, the other figures
 the mean of the runs' values (runs without a value skipped) with the percentile bootstrap
-(``neolane.stats``), as ``lc_yardstick``.
+(``neolane.stats``), as ``lc_yardstick``. Engine against SUMO (:func:`comparison`): the
+ratio of the engine's mean to SUMO's with the bootstrap interval of the two samples
+resampled each on its own (:func:`ratio_interval`), judged by issue 24's criteria: LC
+per veh-km within a factor ``LC_FACTOR``, the discharge flow within
+``DISCHARGE_TOLERANCE`` (:func:`verdict`).
 
-    python -m validation.lc_corridor --seeds 3 --horizon 900 --out out/lcc.md
+``--cache DIR`` keeps each seed's outcome (JSON, keyed by its case, seed, settings and
+presets, with the code version that measured it) and reuses it; the report names the
+versions of reused runs that differ from the current one.
+
+    python -m validation.lc_corridor --seeds 10 --preset realistic --jobs 2 --out out/lcc.md
     python -m validation.lc_corridor --cases onramp --seeds 1 --horizon 300
-    python -m validation.lc_corridor --preset realistic    # with the engine's corridor roads
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
+import json
 import math
 import sys
 import time
@@ -92,46 +107,22 @@ NEAR_END = 20.0
 (SUMO's LC2013 vehicles mostly merge or wait farther from a lane end than s0 + 1 m:
 docs/lane_changes.md, "Corridor roads")."""
 DEFAULT_HORIZON = 900.0
-
-
-def _road(**fields):
-    def build(spec):
-        return spec.replace(road=dataclasses.replace(spec.road, **fields))
-    return build
-
-
-def _roads() -> dict:
-    from neolane.settings.geometry import Closure, OffRamp, OnRamp
-
-    return {
-        "onramp": _road(onramps=(OnRamp(800.0, 250.0, 600.0),)),
-        "lane-closure": _road(closures=(Closure(0, 1200.0, 1600.0),)),
-        "corridor": _road(length=9000.0,
-                          onramps=(OnRamp(1000.0, 250.0, 500.0), OnRamp(5000.0, 250.0, 500.0)),
-                          offramps=(OffRamp(3000.0, 0.1), OffRamp(7500.0, 0.1)),
-                          closures=(Closure(3, 6000.0, 6500.0),)),
-    }
-
-
-ROADS = _roads()
-"""scenario -> the change of a ``discretionary`` (incident none) spec into its road, for
-as long as ``make_run`` does not know the scenario (docs/model.md, "Corridor roads")."""
+LC_FACTOR = 2.0
+"""Issue 24: the engine's lane changes per vehicle-km within this factor of SUMO's."""
+DISCHARGE_TOLERANCE = 0.15
+"""Issue 24: the engine's discharge flow within this share of SUMO's."""
+DETECTOR_AGREEMENT = 0.02
+"""A check: the engine's discharge flow from its FCD and from its own detectors agree
+within this share (the FCD's crossing times are its 1 s rows)."""
 
 
 def case_spec(point: dict, seed: int, ramp_inflow: float | None = None):
     """The RunSpec of a case's point (``lc_yardstick.base_point`` and maybe a preset):
-    ``make_run``'s, or while it does not know the scenario, :data:`ROADS`' road on the
-    ``discretionary`` scenario; every on-ramp's inflow set to ``ramp_inflow`` [veh/h]."""
+    ``make_run``'s, every on-ramp's inflow set to ``ramp_inflow`` [veh/h] (None: the
+    scenario's)."""
     from neolane.runs.grid import make_run
-    from neolane.settings import ParamError
 
-    try:
-        spec = make_run(point, seed).spec
-    except ParamError as exc:
-        if not str(exc).startswith("scenario") or point["scenario"] not in ROADS:
-            raise
-        spec = ROADS[point["scenario"]](
-            make_run({**point, "scenario": "discretionary"}, seed).spec)
+    spec = make_run(point, seed).spec
     if ramp_inflow is not None:
         spec = spec.replace(road=dataclasses.replace(spec.road, onramps=tuple(
             dataclasses.replace(r, inflow=float(ramp_inflow)) for r in spec.road.onramps)))
@@ -170,22 +161,54 @@ def _crossings(fcd: dict, x: float) -> np.ndarray:
     return t[j]
 
 
-def discharge_flow(fcd: dict, x_b: float, t_end: float, v0: float) -> dict:
-    """The bottleneck at x_b [m] (module docstring): {"discharge" [veh/h] (NaN: no queue),
-    "flow" [veh/h] over every interval, "queued" intervals, "intervals"}."""
+def interval_edges(x_b: float, t_end: float, v0: float) -> np.ndarray:
+    """The measuring intervals of the bottleneck at x_b [m] (module docstring): INTERVAL s
+    each, from the first that starts after a vehicle at v0 [m/s] from x = 0 could reach
+    its discharge detector, up to t_end [s] (fewer than 2 edges: none)."""
     t_first = math.ceil((x_b + DOWNSTREAM) / v0 / INTERVAL) * INTERVAL
-    edges = np.arange(t_first, t_end + 1e-9, INTERVAL)
-    if edges.size < 2:
-        return {"discharge": math.nan, "flow": math.nan, "queued": 0, "intervals": 0}
-    counts = np.histogram(_crossings(fcd, x_b + DOWNSTREAM), edges)[0]
+    return np.arange(t_first, t_end + 1e-9, INTERVAL)
+
+
+def queued_intervals(fcd: dict, x_b: float, edges: np.ndarray) -> np.ndarray:
+    """Per interval of ``edges``: whether a queue stands upstream of x_b, i.e. the FCD rows
+    within ZONE of x_b - UPSTREAM (all lanes) have a mean speed below V_QUEUE."""
     t, pos, v = (np.asarray(fcd[k], np.float64) for k in ("time", "pos", "speed"))
     near = np.abs(pos - (x_b - UPSTREAM)) <= ZONE
     n = np.histogram(t[near], edges)[0]
     vsum = np.histogram(t[near], edges, weights=v[near])[0]
-    queued = (n > 0) & (vsum < V_QUEUE * n)
+    return (n > 0) & (vsum < V_QUEUE * n)
+
+
+def detector_counts(table: dict, x: float, edges: np.ndarray) -> np.ndarray:
+    """Passages per interval of ``edges`` at the detector at x [m], all its lanes summed,
+    from a detector table (``neolane.detectors.table`` columns; its intervals those of
+    ``edges``: INTERVAL long from t = 0)."""
+    out = np.zeros(max(edges.size - 1, 0), np.int64)
+    at = np.isclose(np.asarray(table["pos"], np.float64), x)
+    start = np.asarray(table["time_start"], np.float64)[at]
+    count = np.asarray(table["count"], np.int64)[at]
+    k = np.searchsorted(edges, start + 1e-9, side="right") - 1
+    ok = (k >= 0) & (k < out.size)
+    ok[ok] = np.isclose(start[ok], edges[k[ok]])
+    np.add.at(out, k[ok], count[ok])
+    return out
+
+
+def discharge_flow(fcd: dict, x_b: float, t_end: float, v0: float,
+                   counts: np.ndarray | None = None) -> dict:
+    """The bottleneck at x_b [m] (module docstring): {"discharge" [veh/h] (NaN: no queue),
+    "flow" [veh/h] over every interval, "queued" intervals, "intervals"}; the passages per
+    interval are the FCD's crossings of x_b + DOWNSTREAM or, given, ``counts`` (one per
+    interval of :func:`interval_edges`, e.g. :func:`detector_counts`)."""
+    edges = interval_edges(x_b, t_end, v0)
+    if edges.size < 2:
+        return {"discharge": math.nan, "flow": math.nan, "queued": 0, "intervals": 0}
+    if counts is None:
+        counts = np.histogram(_crossings(fcd, x_b + DOWNSTREAM), edges)[0]
+    queued = queued_intervals(fcd, x_b, edges)
     scale = 3600.0 / INTERVAL
     return {"discharge": float(counts[queued].mean() * scale) if queued.any() else math.nan,
-            "flow": float(counts.mean() * scale), "queued": int(queued.sum()),
+            "flow": float(np.mean(counts) * scale), "queued": int(queued.sum()),
             "intervals": int(counts.size)}
 
 
@@ -251,10 +274,13 @@ def ramp_failures(fcd: dict, arrivals, geo, fail_offset: float) -> tuple[int, in
     return passed, failed
 
 
-def measure(fcd: dict, lane_changes: dict, arrivals, spec, t_end: float) -> dict:
+def measure(fcd: dict, lane_changes: dict, arrivals, spec, t_end: float,
+            detectors: dict | None = None) -> dict:
     """Every figure of one run (either simulator) from its FCD (with speed) and lane
-    changes: lc_metrics' counts and ratios; per bottleneck its :func:`discharge_flow` and
-    the lanes open at its discharge detector ("bottlenecks": {label: ...}); the
+    changes: lc_metrics' counts and ratios; per bottleneck its :func:`discharge_flow`, the
+    lanes open at its discharge detector and, given a detector table with a detector
+    there (the engine's), "detector_discharge", the discharge flow from its counts
+    ("bottlenecks": {label: ...}); the
     :func:`lane_end_waits` by neolane's rule, the stops within NEAR_END ("onramp_near",
     "closure_near") and :func:`closest_to_end`; the on-ramp vehicles; the off-ramp
     failures; the off-road rows."""
@@ -264,9 +290,13 @@ def measure(fcd: dict, lane_changes: dict, arrivals, spec, t_end: float) -> dict
     m = y.lc_metrics(fcd, lane_changes, [], None, entered_by=t_end)
     m["bottlenecks"] = {}
     for label, x in bottlenecks(geo):
-        m["bottlenecks"][label] = discharge_flow(fcd, x, t_end, spec.idm.v0)
-        m["bottlenecks"][label]["lanes"] = sum(geo.exists(ln, x + DOWNSTREAM)
-                                               for ln in range(geo.n_lanes))
+        b = m["bottlenecks"][label] = discharge_flow(fcd, x, t_end, spec.idm.v0)
+        b["lanes"] = sum(geo.exists(ln, x + DOWNSTREAM) for ln in range(geo.n_lanes))
+        if detectors is not None:
+            counts = detector_counts(detectors, x + DOWNSTREAM,
+                                     interval_edges(x, t_end, spec.idm.v0))
+            b["detector_discharge"] = discharge_flow(fcd, x, t_end, spec.idm.v0,
+                                                     counts)["discharge"]
     m.update(lane_end_waits(fcd, geo, spec.idm.s0 + END_ZONE))
     near = lane_end_waits(fcd, geo, NEAR_END)
     m["onramp_near"], m["closure_near"] = near["onramp_stops"], near["closure_stops"]
@@ -302,41 +332,208 @@ def wrong_exits(exits: dict, arrivals, spec) -> int:
 # One seed of one case
 # =======================================================================================
 
+def clip(columns: dict, t_end: float) -> dict:
+    """The rows of FCD or lane-change columns with time <= t_end [s]."""
+    keep = np.asarray(columns["time"], np.float64) <= t_end + 1e-9
+    return {k: np.asarray(v)[keep] for k, v in columns.items()}
+
+
+def engine_run(point: dict, seed: int, ramp_inflow: float | None, t_end: float) -> tuple:
+    """(spec, :func:`measure` of the engine's run of a point, the kernel's own lane-change
+    count): FCD every FCD_PERIOD, a detector (all lanes, INTERVAL) at each bottleneck's
+    discharge position, everything up to t_end [s] (a preset's drain after it left out,
+    as SUMO runs to t_end)."""
+    from neolane import detectors as D
+    from neolane import layout as L
+    from neolane.engine import simulate_recorded
+    from neolane.settings.geometry import Geometry
+
+    spec = case_spec(point, seed, ramp_inflow)
+    xs = tuple(sorted({x + DOWNSTREAM for _, x in bottlenecks(Geometry.of(spec))}))
+    det = D.Detectors(xs, tuple(range(Geometry.of(spec).n_lanes)), INTERVAL) if xs else None
+    rec = simulate_recorded(spec, seed, record_every=max(1, round(FCD_PERIOD / spec.sim.dt)),
+                            detectors=det)
+    fcd = clip({k: rec.fcd[k] for k in (*y.FCD_KEYS, "speed")}, t_end)
+    table = D.table(rec, spec.idm.length) if det else None
+    m = measure(fcd, clip(rec.lane_changes, t_end), rec.arrivals, spec, t_end, table)
+    kernel_changes = int(rec.metrics[L.HUMAN * L.N_PER_CLASS + L.LANE_CHANGES]
+                         + rec.metrics[L.CAV * L.N_PER_CLASS + L.LANE_CHANGES])
+    return spec, m, kernel_changes
+
+
 def run_seed(case: str, seed: int, point: dict, ramp_inflow: float | None,
              engines: list[tuple[str, dict]], depart_speed: str = "desired") -> dict:
-    """SUMO natively, then the engine per preset, on one seed of one case: {"case", "seed",
-    "results": {label: :func:`measure` + "wall"}, "checks": [failed checks]}."""
+    """The engine per preset, then SUMO natively driving the first engine run's drivers
+    (each vehicle's speedFactor = its v0_i / v0 when idm.v0_spread > 0, as
+    ``lc_yardstick``), on one seed of one case: {"case", "seed", "results": {label:
+    :func:`measure` + "entered", "waiting", "wall"}, "checks": [failed checks]}."""
+    t_end = float(case_spec(point, seed, ramp_inflow).sim.horizon)
+    results, checks = {}, []
+    spread = None
+    for label, p in engines:
+        t0 = time.time()
+        espec, e, kernel_changes = engine_run(p, seed, ramp_inflow, t_end)
+        e["wall"] = time.time() - t0
+        e["entered"] = e["vehicles"]
+        e["waiting"] = math.nan
+        results[label] = e
+        spread = espec.idm.v0_spread if spread is None else spread
+        if e["changes"] != kernel_changes:
+            checks.append(f"{label}: {e['changes']} lane changes in the log, "
+                          f"{kernel_changes} by the kernel's count")
+        for b, d in e["bottlenecks"].items():
+            own, fcd = d["detector_discharge"], d["discharge"]
+            if math.isfinite(fcd) and abs(own - fcd) > DETECTOR_AGREEMENT * fcd:
+                checks.append(f"{label}: {b}: discharge {fcd:.0f} veh/h from the FCD, "
+                              f"{own:.0f} from the engine's detectors")
     spec = case_spec(point, seed, ramp_inflow)
-    t_end = float(spec.sim.horizon)
+    if spread:
+        spec = spec.replace(idm=dataclasses.replace(spec.idm, v0_spread=spread))
     s = y.sumo_native(spec, seed, t_end, depart_speed=depart_speed, fcd_period=FCD_PERIOD)
     m = measure(s["fcd"], s["lane_changes"], s["arrivals"], spec, t_end)
     m["wall"] = s["wall"]
     m["entered"] = s["stats"]["inserted"]
     m["waiting"] = s["stats"]["waiting"]
-    results = {y.SUMO_LABEL: m}
-    checks = []
+    results = {y.SUMO_LABEL: m, **results}
     if s["stats"]["collisions"]:
         checks.append(f"SUMO collisions {s['stats']['collisions']}")
     bad = wrong_exits(s["exits"], s["arrivals"], spec)
     if bad:
         checks.append(f"SUMO: {bad} vehicles left on another edge than their route's last")
-    every = max(1, round(FCD_PERIOD / spec.sim.dt))
-    for label, p in engines:
-        t0 = time.time()
-        espec, rec = y.engine_recorded(p, seed, spec_of=lambda q, sd: case_spec(q, sd,
-                                                                               ramp_inflow),
-                                       record_every=every)
-        fcd = {k: rec.fcd[k] for k in (*y.FCD_KEYS, "speed")}
-        e = measure(fcd, rec.lane_changes, rec.arrivals, espec, t_end)
-        e["wall"] = time.time() - t0
-        e["entered"] = e["vehicles"]
-        e["waiting"] = math.nan
-        results[label] = e
     for label, r in results.items():
         if r["off_road_rows"]:
             checks.append(f"{label}: {r['off_road_rows']} FCD rows on a lane that does not "
                           f"exist there")
-    return {"case": case, "seed": seed, "results": results, "checks": checks}
+    return {"case": case, "seed": seed, "v0_spread": spread or 0.0, "results": results,
+            "checks": checks}
+
+
+def cached_run(cache: Path | None, task: tuple) -> dict | None:
+    """The outcome of ``task`` (:func:`run_seed`'s arguments) stored in the folder
+    ``cache`` (None: no cache), with the code version that measured it ("version"), or
+    None when it is not there."""
+    if cache is None:
+        return None
+    path = cache / f"{_key(task)}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def store_run(cache: Path | None, version: str, task: tuple, outcome: dict) -> dict:
+    """``outcome`` with "version" added, stored under ``task``'s key in ``cache``."""
+    outcome = {**outcome, "version": version}
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / f"{_key(task)}.json").write_text(json.dumps(outcome, default=_plain))
+    return outcome
+
+
+def _key(task: tuple) -> str:
+    return hashlib.sha256(json.dumps(task, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _plain(x):
+    """numpy scalars as Python numbers (json)."""
+    return x.item()
+
+
+# =======================================================================================
+# Engine against SUMO
+# =======================================================================================
+
+def ratio_interval(num, den, level: float | None = None) -> tuple:
+    """mean(num) / mean(den) of two independent samples (one value per run, e.g. the
+    engine's and SUMO's seeds) with its percentile bootstrap interval: each sample
+    resampled with replacement on its own (BOOTSTRAP_RESAMPLES times, generator seeded
+    with BOOTSTRAP_SEED, as ``neolane.stats``); non-finite values dropped; n = the smaller
+    sample's size; NaN without values, or a zero mean(den); no interval when n < 2."""
+    from neolane import stats
+
+    level = stats.LEVEL if level is None else level
+    a = np.asarray(num, np.float64).ravel()
+    b = np.asarray(den, np.float64).ravel()
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    n = min(a.size, b.size)
+    if n == 0 or b.mean() == 0.0:
+        return stats.Interval(math.nan, math.nan, math.nan, n)
+    ratio = float(a.mean() / b.mean())
+    if n < 2:
+        return stats.Interval(ratio, math.nan, math.nan, n)
+    rng = np.random.default_rng(stats.BOOTSTRAP_SEED)
+    k = stats.BOOTSTRAP_RESAMPLES
+    ma = a[rng.integers(0, a.size, size=(k, a.size))].mean(axis=1)
+    mb = b[rng.integers(0, b.size, size=(k, b.size))].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = ma / mb
+    low, high = np.quantile(r[np.isfinite(r)], [0.5 - level / 2, 0.5 + level / 2])
+    return stats.Interval(ratio, float(low), float(high), n)
+
+
+def verdict(iv, low: float, high: float) -> str:
+    """Whether a ratio (its :func:`ratio_interval`) lies in [low, high]: "yes" / "no"
+    ("-": no ratio), with "(the interval reaches past ...)" when its interval is not on the
+    same side of both bounds."""
+    if not math.isfinite(iv.mean):
+        return "-"
+    inside = low <= iv.mean <= high
+    text = "yes" if inside else "no"
+    if math.isfinite(iv.low):
+        crosses = [f"{x:g}" for x in (low, high) if iv.low < x < iv.high]
+        if crosses:
+            text += f" (the interval reaches past {' and '.join(crosses)})"
+    return text
+
+
+def comparison(outcomes: list[dict], labels: list[str]) -> str:
+    """Engine against SUMO per engine column: LC per veh-km per case (ratio within
+    ``LC_FACTOR``), and the discharge flow per case and bottleneck where either simulator
+    queued (ratio within ``DISCHARGE_TOLERANCE``); means with 95% intervals."""
+    from neolane import stats
+
+    names = {c[0]: c[1] for c in CASES}
+    order = [c[0] for c in CASES if any(o["case"] == c[0] for o in outcomes)]
+
+    def runs(case, lab):
+        return [o["results"][lab] for o in outcomes
+                if o["case"] == case and lab in o["results"]]
+
+    lc = ["| road | simulator | LC per veh-km: SUMO LC2013 | engine | engine / SUMO | "
+          f"within a factor {LC_FACTOR:g} |", "|---|---|---|---|---|---|"]
+    flows = ["| road | bottleneck | simulator | seeds with a queue: SUMO / engine | "
+             "discharge flow [veh/h]: SUMO LC2013 | engine | engine, its own detectors | "
+             f"engine / SUMO | within {100 * DISCHARGE_TOLERANCE:g}% | per open lane "
+             "[veh/h/lane]: SUMO / engine |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for lab in labels:
+        if lab == y.SUMO_LABEL:
+            continue
+        for case in order:
+            sumo, eng = runs(case, y.SUMO_LABEL), runs(case, lab)
+            if not eng:
+                continue
+            s_lc = [r["lc_per_km"] for r in sumo]
+            e_lc = [r["lc_per_km"] for r in eng]
+            iv = ratio_interval(e_lc, s_lc)
+            lc.append(f"| {names[case]} | {lab} | {_cell(stats.bootstrap_interval(s_lc), '.2f')}"
+                      f" | {_cell(stats.bootstrap_interval(e_lc), '.2f')} | "
+                      f"{_cell(iv, '.2f')} | {verdict(iv, 1 / LC_FACTOR, LC_FACTOR)} |")
+            for b in eng[0]["bottlenecks"]:
+                s_d = [r["bottlenecks"][b]["discharge"] for r in sumo]
+                e_d = [r["bottlenecks"][b]["discharge"] for r in eng]
+                s_q, e_q = (int(np.sum(np.isfinite(v))) for v in (s_d, e_d))
+                if not s_q and not e_q:
+                    continue
+                own = [r["bottlenecks"][b]["detector_discharge"] for r in eng]
+                lanes = eng[0]["bottlenecks"][b]["lanes"]
+                iv = ratio_interval(e_d, s_d)
+                per = " / ".join(_cell(stats.bootstrap_interval(np.asarray(v) / lanes), ".0f")
+                                 for v in (s_d, e_d))
+                flows.append(
+                    f"| {names[case]} | {b} | {lab} | {s_q} of {len(sumo)} / {e_q} of "
+                    f"{len(eng)} | {_cell(stats.bootstrap_interval(s_d), '.0f')} | "
+                    f"{_cell(stats.bootstrap_interval(e_d), '.0f')} | "
+                    f"{_cell(stats.bootstrap_interval(own), '.0f')} | {_cell(iv, '.2f')} | "
+                    f"{verdict(iv, 1 - DISCHARGE_TOLERANCE, 1 + DISCHARGE_TOLERANCE)} | "
+                    f"{per} |")
+    return "\n".join(lc) + "\n\n" + "\n".join(flows) + "\n"
 
 
 # =======================================================================================
@@ -433,10 +630,14 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default=",".join(c[0] for c in CASES),
                     help="comma-separated subset of " + ", ".join(c[0] for c in CASES))
     ap.add_argument("--preset", action="append", default=None, metavar="NAME",
-                    help="engine preset (repeatable; one engine column each; needs the "
-                         "engine's corridor roads; default: SUMO only)")
+                    help="engine preset (repeatable; one engine column each, against SUMO "
+                         "driving the first one's drivers; default: SUMO only)")
     ap.add_argument("--depart-speed", default="desired",
                     help="SUMO departSpeed of the arrivals (default desired)")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    ap.add_argument("--cache", default=None, metavar="DIR",
+                    help="keep each seed's outcome in this folder and reuse it (same case, "
+                         "seed, settings and presets)")
     ap.add_argument("--out", default=None, help="also write the Markdown tables to this file")
     args = ap.parse_args(argv)
     wanted = args.cases.split(",")
@@ -445,39 +646,44 @@ def main(argv=None) -> int:
         ap.error(f"--cases: unknown {', '.join(unknown)}")
     seeds = list(range(1, args.seeds + 1))
     version = y.code_version()
-    labels = [y.SUMO_LABEL]
-    t0 = time.time()
-    outcomes = []
+    cache = Path(args.cache) if args.cache else None
+    labels = [y.SUMO_LABEL] + [f"engine {p}" for p in args.preset or []]
+    tasks = []
     for name, _, scenario, inflow, ramp_inflow in CASES:
-        if name not in wanted:
-            continue
-        point = y.base_point(scenario, "none", inflow, args.horizon)
-        engines = [(f"engine {p}", {**point, "preset": p}) for p in args.preset or []]
-        labels += [lab for lab, _ in engines if lab not in labels]
-        for seed in seeds:  # one SUMO run at a time
-            outcomes.append(run_seed(name, seed, point, ramp_inflow, engines,
-                                     args.depart_speed))
-            print(f"# {name} seed {seed} ({time.time() - t0:.0f} s)", file=sys.stderr,
-                  flush=True)
-    argv_text = " ".join(sys.argv[1:] if argv is None else argv)
-    text = (f"`python -m validation.lc_corridor {argv_text}` ({version})\n\n"
-            f"seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}), horizon {args.horizon:g} s, "
-            f"humans only, no incident; SUMO: native LC2013 (defaults, "
-            f"lcAssertive {y.SUMO_LC_ASSERTIVE:g}), sigma 0, departSpeed "
-            f"{args.depart_speed}; FCD every {FCD_PERIOD:g} s; discharge flow: over "
-            f"x_b + {DOWNSTREAM:g} m in the {INTERVAL:g} s intervals with mean speed < "
-            f"{V_QUEUE:g} m/s within {ZONE:g} m of x_b - {UPSTREAM:g} m\n\n")
-    text += tables(outcomes, labels)
+        if name in wanted:
+            point = y.base_point(scenario, "none", inflow, args.horizon)
+            engines = [(f"engine {p}", {**point, "preset": p}) for p in args.preset or []]
+            tasks += [(name, seed, point, ramp_inflow, engines, args.depart_speed)
+                      for seed in seeds]
+    t0 = time.time()
+    done = {k: cached_run(cache, t) for k, t in enumerate(tasks)}
+    todo = [k for k, o in done.items() if o is None]
+    fresh = y.run_tasks(run_seed, [tasks[k] for k in todo], args.jobs,
+                        lambda o: f"{o['case']} seed {o['seed']}")
+    for o in fresh:
+        k = next(k for k in todo if tasks[k][:2] == (o["case"], o["seed"]))
+        done[k] = store_run(cache, version, tasks[k], o)
+    outcomes = [done[k] for k in range(len(tasks))]
+    spreads = "/".join(sorted({f"{o['v0_spread']:g}" for o in outcomes}))
+    setup = (f"seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}), horizon {args.horizon:g} s, "
+             f"humans only, no incident; SUMO: native LC2013 (defaults, "
+             f"lcAssertive {y.SUMO_LC_ASSERTIVE:g}), sigma 0, desired speeds: the engine's "
+             f"(idm.v0_spread {spreads}), departSpeed {args.depart_speed}; FCD every "
+             f"{FCD_PERIOD:g} s, both up to the horizon; discharge flow: over x_b + "
+             f"{DOWNSTREAM:g} m in the {INTERVAL:g} s intervals with mean speed < "
+             f"{V_QUEUE:g} m/s within {ZONE:g} m of x_b - {UPSTREAM:g} m")
+    older = sorted({o["version"] for o in outcomes} - {version})
+    if older:
+        setup += f"; runs from the cache measured with {', '.join(older)}"
+    body = tables(outcomes, labels)
+    if len(labels) > 1:
+        body += "\nThe engine against SUMO:\n\n" + comparison(outcomes, labels)
     warn = [f"{o['case']} seed {o['seed']}: {c}" for o in outcomes for c in o["checks"]]
-    if warn:
-        text += "\nChecks that failed:\n\n" + "\n".join(f"- {w}" for w in warn) + "\n"
-    sumo_wall = sum(o["results"][y.SUMO_LABEL]["wall"] for o in outcomes)
-    text += (f"\n(wall time {time.time() - t0:.0f} s; SUMO itself {sumo_wall:.0f} s in "
-             f"all)\n")
-    print(text)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
+    sumo_wall = sum(o["results"][y.SUMO_LABEL]["wall"] for o in fresh)
+    reused = f", {len(tasks) - len(fresh)} of {len(tasks)} from the cache" if cache else ""
+    y.report("lc_corridor", argv, version, setup, body, warn,
+             f"wall time {time.time() - t0:.0f} s with {args.jobs} processes{reused}; SUMO "
+             f"itself {sumo_wall:.0f} s", args.out)
     return 0
 
 

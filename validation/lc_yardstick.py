@@ -474,15 +474,13 @@ def resolve_presets(point: dict, presets: list[str | None]) -> tuple[list[tuple[
     return out, notes
 
 
-def engine_recorded(point: dict, seed: int, spec_of=None, record_every: int = 1):
-    """(spec, the engine's Recording) of a point and seed: the spec is
-    ``make_run(point, seed).spec``, or ``spec_of(point, seed)``; recorded every
-    ``record_every`` steps."""
+def engine_recorded(point: dict, seed: int):
+    """(spec, the engine's Recording, every step) of ``make_run(point, seed).spec``."""
     from neolane.engine import simulate_recorded
     from neolane.runs.grid import make_run
 
-    spec = make_run(point, seed).spec if spec_of is None else spec_of(point, seed)
-    return spec, simulate_recorded(spec, seed, record_every=record_every)
+    spec = make_run(point, seed).spec
+    return spec, simulate_recorded(spec, seed, record_every=1)
 
 
 def run_seed(case: str, inflow: float, seed: int, engines: list[tuple[str, dict]],
@@ -672,6 +670,42 @@ def code_version() -> str:
     return f"neolane at commit {head}" + (" with uncommitted changes" if dirty else "")
 
 
+def run_tasks(fn, tasks: list[tuple], jobs: int, describe) -> list:
+    """``fn(*task)`` of every task in ``jobs`` spawned worker processes, the outcomes in
+    the order they finish, each reported on stderr as ``# k/N <describe(outcome)>
+    (<elapsed> s)``."""
+    t0 = time.time()
+    outcomes = []
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx) as pool:
+        futures = [pool.submit(fn, *task) for task in tasks]
+        for k, fut in enumerate(cf.as_completed(futures), 1):
+            o = fut.result()
+            outcomes.append(o)
+            print(f"# {k}/{len(tasks)} {describe(o)} ({time.time() - t0:.0f} s)",
+                  file=sys.stderr, flush=True)
+    return outcomes
+
+
+def report(tool: str, argv, version: str, setup: str, body: str, warn: list[str],
+           tail: str, out: str | None) -> str:
+    """The Markdown report of a validation script: its command line (``python -m
+    validation.<tool>`` and ``argv``, None: this process's) and the code measured
+    (``version``), the ``setup`` paragraph, the ``body`` (its tables), the checks that
+    failed (``warn``, when any) and the ``tail`` note in parentheses; printed, and written
+    to ``out`` (its folder made) when given. Returns the text."""
+    argv_text = " ".join(sys.argv[1:] if argv is None else argv)
+    text = f"`python -m validation.{tool} {argv_text}` ({version})\n\n{setup}\n\n{body}"
+    if warn:
+        text += "\nChecks that failed:\n\n" + "\n".join(f"- {w}" for w in warn) + "\n"
+    text += f"\n({tail})\n"
+    print(text)
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(text)
+    return text
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds per case, 1..N (default 10)")
@@ -727,15 +761,8 @@ def main(argv=None) -> int:
     labels = [SUMO_LABEL] + labels
 
     t0 = time.time()
-    outcomes = []
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=ctx) as pool:
-        futures = [pool.submit(run_seed, *task) for task in tasks]
-        for k, fut in enumerate(cf.as_completed(futures), 1):
-            o = fut.result()
-            outcomes.append(o)
-            print(f"# {k}/{len(tasks)} {o['case']} {o['inflow']:g} seed {o['seed']} "
-                  f"({time.time() - t0:.0f} s)", file=sys.stderr, flush=True)
+    outcomes = run_tasks(run_seed, tasks, args.jobs,
+                         lambda o: f"{o['case']} {o['inflow']:g} seed {o['seed']}")
     outcomes.sort(key=lambda o: (o["case"], o["inflow"], o["seed"]))
     wall = time.time() - t0
 
@@ -756,29 +783,22 @@ def main(argv=None) -> int:
                             f"failures {m['engine_failures']} != from FCD {m['routed_failed']}")
     horizon = f"{args.horizon:g} s" if args.horizon else "the scenario's"
     spreads = "/".join(sorted({f"{o['checks']['v0_spread']:g}" for o in outcomes}))
-    argv_text = " ".join(sys.argv[1:] if argv is None else argv)
-    text = (f"`python -m validation.lc_yardstick {argv_text}` ({version})\n\n"
-            f"seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}), horizon {horizon}, humans only; "
-            f"SUMO: native LC2013 (defaults, lcAssertive {SUMO_LC_ASSERTIVE:g}), sigma 0, "
-            f"desired speeds: the engine's (idm.v0_spread {spreads}), "
-            f"departSpeed {args.depart_speed}, demand up to the engine run's end, simulated "
-            f"to the engine runs' last state; failure = "
-            f"routed vehicle not in lane 0 at ramp_pos - fail_offset; reversed = next change "
-            f"of the vehicle undoes it within {REVERSAL_WINDOW:g} s\n\n")
-    text += tables(outcomes, labels)
-    text += "\nSUMO's lane-change reasons (first word of `reason`, all seeds):\n\n"
-    text += sumo_reason_table(outcomes)
+    setup = (f"seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}), horizon {horizon}, humans only; "
+             f"SUMO: native LC2013 (defaults, lcAssertive {SUMO_LC_ASSERTIVE:g}), sigma 0, "
+             f"desired speeds: the engine's (idm.v0_spread {spreads}), "
+             f"departSpeed {args.depart_speed}, demand up to the engine run's end, simulated "
+             f"to the engine runs' last state; failure = "
+             f"routed vehicle not in lane 0 at ramp_pos - fail_offset; reversed = next change "
+             f"of the vehicle undoes it within {REVERSAL_WINDOW:g} s")
+    body = tables(outcomes, labels)
+    body += "\nSUMO's lane-change reasons (first word of `reason`, all seeds):\n\n"
+    body += sumo_reason_table(outcomes)
     if notes:
-        text += "\n" + "\n".join(f"Note: {n}" for n in notes) + "\n"
-    if warn:
-        text += "\nChecks that failed:\n\n" + "\n".join(f"- {w}" for w in warn) + "\n"
+        body += "\n" + "\n".join(f"Note: {n}" for n in notes) + "\n"
     sumo_wall = sum(o["results"][SUMO_LABEL]["wall"] for o in outcomes)
-    text += (f"\n(wall time {wall:.0f} s with {args.jobs} processes; SUMO itself "
-             f"{sumo_wall:.0f} s in all)\n")
-    print(text)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
+    report("lc_yardstick", argv, version, setup, body, warn,
+           f"wall time {wall:.0f} s with {args.jobs} processes; SUMO itself "
+           f"{sumo_wall:.0f} s in all", args.out)
     return 0
 
 
