@@ -166,3 +166,83 @@ def test_preset_sits_below_the_command_line(capsys):
     spec = json.loads(capsys.readouterr().out)["spec"]
     assert spec["lc"]["cooldown"] == 3.0  # --set wins over the preset
     assert spec["lc"]["merge_distance"] == 300.0 and spec["sim"]["drain"] is True
+
+
+# ---------------------------------------------------------------------------------------
+# the corridor road from the command line (issue 24)
+# ---------------------------------------------------------------------------------------
+
+CORRIDOR_SWEEP = """name = "corr"
+runs = 2
+
+[base]
+scenario = "corridor"
+preset = "realistic"
+horizon = 20
+
+[grid]
+penetration = [0.0, 0.3]
+"""
+
+
+def test_corridor_sweep_stores_every_run_once_with_its_demand(tmp_path, capsys):
+    """A tiny sweep on `corridor` (2 points x 2 seeds, 20 s, realistic: with its drain)
+    through the CLI: one row per run, no duplicate key, every arrival of the schedule
+    entered (the main road's and the on-ramps'), every routed vehicle left by its off-ramp
+    or failed, and none reached the road end 9 km downstream."""
+    from neolane.arrivals import schedule
+    from neolane.runs.grid import make_run
+
+    cfg = tmp_path / "corr.toml"
+    cfg.write_text(CORRIDOR_SWEEP)
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--jobs", "1"]) == 0
+    assert "4 runs (4 simulated now)" in capsys.readouterr().out
+    rows = list(csv.DictReader((tmp_path / "o" / "corr.csv").open(newline="")))
+    assert len(rows) == 4 and len({r["key"] for r in rows}) == 4
+    assert sorted((int(r["seed"]), float(r["penetration"])) for r in rows) == \
+        [(0, 0.0), (0, 0.3), (1, 0.0), (1, 0.3)]
+    for r in rows:
+        assert r["scenario"] == "corridor" and r["preset"] == "realistic"
+        run = make_run({"scenario": "corridor", "preset": "realistic", "horizon": 20.0,
+                        "penetration": float(r["penetration"])}, int(r["seed"]))
+        assert run.key == r["key"]  # the row is that run's
+        arr = schedule(run.spec, run.seed)
+        n_main = 3  # the main entrances, then the two on-ramps'
+        entered, ramp = float(r["entered_all"]), float(r["onramp_entered_all"])
+        assert entered == len(arr.times) == 17 + 3 + 3  # 3000 veh/h, 2 x 500 veh/h; 20 s
+        assert ramp == int(np.sum(arr.lanes >= n_main)) == 6
+        assert float(r["entered_human"]) + float(r["entered_cav"]) == entered
+        routed = float(r["routed_all"])
+        assert routed > 0
+        assert routed == float(r["exited_ramp_all"]) + float(r["failures_all"])
+        assert float(r["unresolved_all"]) == 0.0
+        assert float(r["exited_all"]) == float(r["exited_ramp_all"])  # 9 km: nobody at the end
+
+
+def test_corridor_view_draws_the_roads_stretches(tmp_path, capsys):
+    """`neolane run corridor --trajectories` then `neolane view`: the page's road is the
+    corridor's geometry (its stretches, on-ramps, off-ramps, closure), and every recorded
+    row lies on a lane that exists at its position by those stretches."""
+    from neolane import scenarios
+    from neolane.settings.geometry import Geometry
+
+    traj, page = tmp_path / "c.csv", tmp_path / "c.html"
+    assert main(["run", "corridor", "--horizon", "60", "--seeds", "1", "--preset",
+                 "realistic", "--trajectories", str(traj)]) == 0
+    assert main(["view", str(traj), "--out", str(page)]) == 0
+    assert "road geometry: config c.csv.config.toml" in capsys.readouterr().out
+    text = page.read_text(encoding="utf-8")
+    blob = text.split('<script type="application/json" id="neolane-data">')[1]
+    meta = json.loads(blob.split("</script>")[0])["meta"]
+    geo = Geometry.of(scenarios.build("corridor"))
+    assert meta["stretches"] == geo.lanes_json()
+    assert (meta["n_lanes"], meta["aux"], meta["length"]) == (4, 1, 9000.0)
+    assert meta["onramps"] == [[1000.0, 250.0, 500.0], [5000.0, 250.0, 500.0]]
+    assert meta["offramps"] == [[3000.0, 1], [7500.0, 1]]
+    assert meta["closures"] == [[3, 6000.0, 6500.0]]
+    rows = list(csv.DictReader(traj.open(newline="")))
+    lanes = {int(r["lane"]) for r in rows}
+    assert lanes == {0, 1, 2, 3}  # the acceleration lanes are driven too
+    for r in rows:
+        lane, x = int(r["lane"]), float(r["pos"])
+        assert any(ln == lane and a <= x <= b for ln, a, b in meta["stretches"]), r
