@@ -335,3 +335,92 @@ def test_sumo_drives_the_engine_drivers_own_desired_speeds(tmp_path):
     assert written.max() > 1.05 * spec.idm.v0
     assert speed.max() > 1.03 * spec.idm.v0
     assert speed.max() <= written.max() + 1e-6
+
+
+# ---------------------------------------------------------------------------------------
+# the corridor roads (validation/lc_corridor.py): engine against SUMO
+# ---------------------------------------------------------------------------------------
+
+def test_discharge_flow_from_a_hand_built_detector_series():
+    """Detector rows (two detectors, two lanes, 60 s intervals from 0) give the passages
+    per measuring interval of the bottleneck, lanes summed, other detectors and intervals
+    before the first ignored; the discharge flow is their mean over the queued
+    intervals."""
+    from validation import lc_corridor as c
+
+    x_b, v0, t_end = 1200.0, 20.0, 360.0
+    edges = c.interval_edges(x_b, t_end, v0)
+    assert edges.tolist() == [120.0, 180.0, 240.0, 300.0, 360.0]  # 1400 m / 20 m/s = 70 s
+    per = {0.0: (9, 9), 60.0: (9, 9), 120.0: (20, 30), 180.0: (25, 26), 240.0: (10, 12),
+           300.0: (27, 27)}
+    rows = [(t, x_b + c.DOWNSTREAM, lane, n) for t, ns in per.items()
+            for lane, n in enumerate(ns)]
+    rows += [(t, 5000.0, lane, 99) for t in per for lane in (0, 1)]  # another detector
+    table = {k: np.array([r[i] for r in rows]) for i, k in
+             enumerate(("time_start", "pos", "lane", "count"))}
+    counts = c.detector_counts(table, x_b + c.DOWNSTREAM, edges)
+    assert counts.tolist() == [50, 51, 22, 54]
+    # a queue at x_b - 300 m in the first, second and fourth interval (3 m/s), not the third
+    fcd = {"time": np.arange(120.0, 360.0), "id": np.full(240, 7),
+           "lane": np.ones(240, int), "pos": np.full(240, x_b - c.UPSTREAM)}
+    fcd["speed"] = np.where((fcd["time"] >= 240.0) & (fcd["time"] < 300.0), 15.0, 3.0)
+    assert c.queued_intervals(fcd, x_b, edges).tolist() == [True, True, False, True]
+    d = c.discharge_flow(fcd, x_b, t_end, v0, counts)
+    assert d["discharge"] == pytest.approx((50 + 51 + 54) / 3 * 60.0)
+    assert d["flow"] == pytest.approx((50 + 51 + 22 + 54) / 4 * 60.0)
+    assert (d["queued"], d["intervals"]) == (3, 4)
+    fcd["speed"] = np.full(240, 15.0)  # no queue: no discharge flow
+    assert math.isnan(c.discharge_flow(fcd, x_b, t_end, v0, counts)["discharge"])
+
+
+def test_ratio_interval_and_verdict():
+    """The ratio of the means with the bootstrap interval of the two samples resampled
+    each on its own; the verdict on the ratio, noting an interval across a bound."""
+    from neolane.stats import Interval
+    from validation import lc_corridor as c
+
+    assert tuple(c.ratio_interval([3.0, 3.0, 3.0], [1.5, 1.5])) == (2.0, 2.0, 2.0, 2)
+    # num's resampled means are 1, 2, 3 (1/4, 1/2, 1/4): ratios 0.5, 1, 1.5 over den = 2
+    assert tuple(c.ratio_interval([1.0, 3.0], [2.0, 2.0])) == (1.0, 0.5, 1.5, 2)
+    one = c.ratio_interval([2.0, math.nan], [1.0, 1.0])  # NaN dropped: one value
+    assert one.mean == 2.0 and one.n == 1 and math.isnan(one.low)
+    assert math.isnan(c.ratio_interval([1.0, 2.0], [0.0, 0.0]).mean)
+    assert math.isnan(c.ratio_interval([], [1.0]).mean)
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(10.0, 1.0, 10), rng.normal(5.0, 0.5, 10)
+    iv = c.ratio_interval(a, b)
+    assert iv.mean == pytest.approx(a.mean() / b.mean())
+    assert iv.low < iv.mean < iv.high and iv.high - iv.low < 0.5
+
+    assert c.verdict(Interval(1.81, 1.76, 1.86, 10), 0.5, 2.0) == "yes"
+    assert c.verdict(Interval(1.13, 1.08, 1.18, 10), 0.85, 1.15) == \
+        "yes (the interval reaches past 1.15)"
+    assert c.verdict(Interval(0.8, 0.7, 0.9, 10), 0.85, 1.15) == \
+        "no (the interval reaches past 0.85)"
+    assert c.verdict(Interval(2.5, 2.1, 2.9, 10), 0.5, 2.0) == "no"
+    assert c.verdict(Interval(1.0, math.nan, math.nan, 1), 0.5, 2.0) == "yes"
+    assert c.verdict(Interval(math.nan, math.nan, math.nan, 0), 0.5, 2.0) == "-"
+
+
+def test_clip_keeps_the_rows_up_to_the_end():
+    from validation import lc_corridor as c
+
+    cols = {"time": np.array([0.0, 899.0, 900.0, 901.0]), "id": np.array([1, 2, 3, 4])}
+    assert c.clip(cols, 900.0)["id"].tolist() == [1, 2, 3]
+
+
+def test_engine_discharge_from_its_fcd_equals_its_detectors():
+    """An engine run with a queue at the closure (lane-closure, 1400 veh/h/lane, realistic,
+    300 s): its FCD's crossings and its own loop detector give the same discharge flow
+    (within the 1 s sampling of the FCD), its lane-change log has the kernel's count, and
+    the two open lanes discharge a physical flow."""
+    from validation import lc_corridor as c
+
+    point = {**y.base_point("lane-closure", "none", 1400.0, 300.0), "preset": "realistic"}
+    spec, m, kernel_changes = c.engine_run(point, SEED, None, 300.0)
+    assert m["changes"] == kernel_changes > 0
+    b = m["bottlenecks"]["closure at 1200 m"]
+    assert b["lanes"] == 2 and b["queued"] >= 2
+    assert b["detector_discharge"] == pytest.approx(b["discharge"], rel=c.DETECTOR_AGREEMENT)
+    assert 1000.0 < b["discharge"] / b["lanes"] < 2200.0
+    assert m["off_road_rows"] == 0
