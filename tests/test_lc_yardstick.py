@@ -411,16 +411,20 @@ def test_clip_keeps_the_rows_up_to_the_end():
 
 def test_engine_discharge_from_its_fcd_equals_its_detectors():
     """An engine run with a queue at the closure (lane-closure, 1400 veh/h/lane, realistic,
-    300 s): its FCD's crossings and its own loop detector give the same discharge flow
-    (within the 1 s sampling of the FCD), its lane-change log has the kernel's count, and
-    the two open lanes discharge a physical flow."""
+    300 s): its FCD's crossings and its own loop detector give the same flow and discharge
+    flow (within the 1 s sampling of the FCD: a crossing may move to the next interval),
+    its lane-change log has the kernel's count, and the two open lanes discharge a
+    physical flow; no check fails."""
     from validation import lc_corridor as c
 
     point = {**y.base_point("lane-closure", "none", 1400.0, 300.0), "preset": "realistic"}
-    spec, m, kernel_changes = c.engine_run(point, SEED, None, 300.0)
-    assert m["changes"] == kernel_changes > 0
+    m = c.engine_run(point, SEED, None, 300.0)
+    assert m["logged_changes"] == m["kernel_changes"] == m["changes"] > 0
     b = m["bottlenecks"]["closure at 1200 m"]
     assert b["lanes"] == 2 and b["queued"] >= 2
-    assert b["detector_discharge"] == pytest.approx(b["discharge"], rel=c.DETECTOR_AGREEMENT)
+    assert b["detector_flow"] == pytest.approx(b["flow"], rel=c.DETECTOR_AGREEMENT)
+    one = 3600.0 / c.INTERVAL  # one vehicle more or less in each queued interval
+    assert abs(b["detector_discharge"] - b["discharge"]) <= one
     assert 1000.0 < b["discharge"] / b["lanes"] < 2200.0
     assert m["off_road_rows"] == 0
+    assert c.run_checks("engine realistic", m) == []

@@ -54,9 +54,10 @@ resampled each on its own (:func:`ratio_interval`), judged by issue 24's criteri
 per veh-km within a factor ``LC_FACTOR``, the discharge flow within
 ``DISCHARGE_TOLERANCE`` (:func:`verdict`).
 
-``--cache DIR`` keeps each seed's outcome (JSON, keyed by its case, seed, settings and
-presets, with the code version that measured it) and reuses it; the report names the
-versions of reused runs that differ from the current one.
+``--cache DIR`` keeps each simulator's run of a seed (its figures as JSON, keyed by the
+simulator, case, seed, settings and, for SUMO, the drivers and departSpeed, with the code
+version that measured it) and reuses it; the report names the versions of reused runs
+that differ from the current one.
 
     python -m validation.lc_corridor --seeds 10 --preset realistic --jobs 2 --out out/lcc.md
     python -m validation.lc_corridor --cases onramp --seeds 1 --horizon 300
@@ -338,78 +339,98 @@ def clip(columns: dict, t_end: float) -> dict:
     return {k: np.asarray(v)[keep] for k, v in columns.items()}
 
 
-def engine_run(point: dict, seed: int, ramp_inflow: float | None, t_end: float) -> tuple:
-    """(spec, :func:`measure` of the engine's run of a point, the kernel's own lane-change
-    count): FCD every FCD_PERIOD, a detector (all lanes, INTERVAL) at each bottleneck's
-    discharge position, everything up to t_end [s] (a preset's drain after it left out,
-    as SUMO runs to t_end)."""
+def engine_run(point: dict, seed: int, ramp_inflow: float | None, t_end: float) -> dict:
+    """:func:`measure` of the engine's run of a point, up to t_end [s] (a preset's drain
+    after it left out, as SUMO's run ends there): FCD every FCD_PERIOD, a detector (all
+    lanes, INTERVAL) at each bottleneck's discharge position (each bottleneck's
+    "detector_flow" [veh/h] over every interval too); "kernel_changes", the kernel's own
+    lane-change count, and "logged_changes", the log's changes before t_end (the kernel
+    counts the steps before it); "entered", "waiting" (NaN) and "wall" [s]."""
     from neolane import detectors as D
     from neolane import layout as L
     from neolane.engine import simulate_recorded
     from neolane.settings.geometry import Geometry
 
+    t0 = time.time()
     spec = case_spec(point, seed, ramp_inflow)
-    xs = tuple(sorted({x + DOWNSTREAM for _, x in bottlenecks(Geometry.of(spec))}))
-    det = D.Detectors(xs, tuple(range(Geometry.of(spec).n_lanes)), INTERVAL) if xs else None
+    geo = Geometry.of(spec)
+    xs = tuple(sorted({x + DOWNSTREAM for _, x in bottlenecks(geo)}))
+    det = D.Detectors(xs, tuple(range(geo.n_lanes)), INTERVAL) if xs else None
     rec = simulate_recorded(spec, seed, record_every=max(1, round(FCD_PERIOD / spec.sim.dt)),
                             detectors=det)
     fcd = clip({k: rec.fcd[k] for k in (*y.FCD_KEYS, "speed")}, t_end)
     table = D.table(rec, spec.idm.length) if det else None
     m = measure(fcd, clip(rec.lane_changes, t_end), rec.arrivals, spec, t_end, table)
-    kernel_changes = int(rec.metrics[L.HUMAN * L.N_PER_CLASS + L.LANE_CHANGES]
-                         + rec.metrics[L.CAV * L.N_PER_CLASS + L.LANE_CHANGES])
-    return spec, m, kernel_changes
+    for label, x in bottlenecks(geo):
+        edges = interval_edges(x, t_end, spec.idm.v0)
+        counts = detector_counts(table, x + DOWNSTREAM, edges)
+        m["bottlenecks"][label]["detector_flow"] = (float(counts.mean() * 3600.0 / INTERVAL)
+                                                    if counts.size else math.nan)
+    m["kernel_changes"] = int(rec.metrics[L.HUMAN * L.N_PER_CLASS + L.LANE_CHANGES]
+                              + rec.metrics[L.CAV * L.N_PER_CLASS + L.LANE_CHANGES])
+    m["logged_changes"] = int(np.sum(np.asarray(rec.lane_changes["time"]) < t_end - 1e-9))
+    m.update(entered=m["vehicles"], waiting=math.nan, wall=time.time() - t0)
+    return m
 
 
-def run_seed(case: str, seed: int, point: dict, ramp_inflow: float | None,
-             engines: list[tuple[str, dict]], depart_speed: str = "desired") -> dict:
-    """The engine per preset, then SUMO natively driving the first engine run's drivers
-    (each vehicle's speedFactor = its v0_i / v0 when idm.v0_spread > 0, as
-    ``lc_yardstick``), on one seed of one case: {"case", "seed", "results": {label:
-    :func:`measure` + "entered", "waiting", "wall"}, "checks": [failed checks]}."""
-    t_end = float(case_spec(point, seed, ramp_inflow).sim.horizon)
-    results, checks = {}, []
-    spread = None
-    for label, p in engines:
-        t0 = time.time()
-        espec, e, kernel_changes = engine_run(p, seed, ramp_inflow, t_end)
-        e["wall"] = time.time() - t0
-        e["entered"] = e["vehicles"]
-        e["waiting"] = math.nan
-        results[label] = e
-        spread = espec.idm.v0_spread if spread is None else spread
-        if e["changes"] != kernel_changes:
-            checks.append(f"{label}: {e['changes']} lane changes in the log, "
-                          f"{kernel_changes} by the kernel's count")
-        for b, d in e["bottlenecks"].items():
-            own, fcd = d["detector_discharge"], d["discharge"]
-            if math.isfinite(fcd) and abs(own - fcd) > DETECTOR_AGREEMENT * fcd:
-                checks.append(f"{label}: {b}: discharge {fcd:.0f} veh/h from the FCD, "
-                              f"{own:.0f} from the engine's detectors")
+def sumo_run(point: dict, seed: int, ramp_inflow: float | None, v0_spread: float,
+             depart_speed: str, t_end: float) -> dict:
+    """:func:`measure` of SUMO's native run of a point (its drivers' desired speeds spread
+    by ``v0_spread``, the engine's), up to t_end [s]; "entered", "waiting" (SUMO's
+    vehicles still waiting to enter at the end), "collisions", "wrong_exits"
+    (:func:`wrong_exits`) and "wall" [s] (SUMO itself)."""
     spec = case_spec(point, seed, ramp_inflow)
-    if spread:
-        spec = spec.replace(idm=dataclasses.replace(spec.idm, v0_spread=spread))
+    spec = spec.replace(idm=dataclasses.replace(spec.idm, v0_spread=v0_spread))
     s = y.sumo_native(spec, seed, t_end, depart_speed=depart_speed, fcd_period=FCD_PERIOD)
     m = measure(s["fcd"], s["lane_changes"], s["arrivals"], spec, t_end)
-    m["wall"] = s["wall"]
-    m["entered"] = s["stats"]["inserted"]
-    m["waiting"] = s["stats"]["waiting"]
-    results = {y.SUMO_LABEL: m, **results}
-    if s["stats"]["collisions"]:
-        checks.append(f"SUMO collisions {s['stats']['collisions']}")
-    bad = wrong_exits(s["exits"], s["arrivals"], spec)
-    if bad:
-        checks.append(f"SUMO: {bad} vehicles left on another edge than their route's last")
-    for label, r in results.items():
-        if r["off_road_rows"]:
-            checks.append(f"{label}: {r['off_road_rows']} FCD rows on a lane that does not "
-                          f"exist there")
-    return {"case": case, "seed": seed, "v0_spread": spread or 0.0, "results": results,
-            "checks": checks}
+    m.update(entered=s["stats"]["inserted"], waiting=s["stats"]["waiting"],
+             collisions=s["stats"]["collisions"],
+             wrong_exits=wrong_exits(s["exits"], s["arrivals"], spec), wall=s["wall"])
+    return m
+
+
+def run_one(label: str, case: str, seed: int, point: dict, ramp_inflow: float | None,
+            v0_spread: float | None, depart_speed: str | None) -> dict:
+    """One simulator's run of one seed of a case, up to the point's horizon: {"label",
+    "case", "seed", "result"}; SUMO (label ``lc_yardstick.SUMO_LABEL``, driving drivers of
+    ``v0_spread`` with departSpeed ``depart_speed``): :func:`sumo_run`, an engine (its
+    preset in ``point``): :func:`engine_run`."""
+    t_end = float(case_spec(point, seed, ramp_inflow).sim.horizon)
+    if label == y.SUMO_LABEL:
+        result = sumo_run(point, seed, ramp_inflow, v0_spread, depart_speed, t_end)
+    else:
+        result = engine_run(point, seed, ramp_inflow, t_end)
+    return {"label": label, "case": case, "seed": seed, "result": result}
+
+
+def run_checks(label: str, m: dict) -> list[str]:
+    """The checks one run (:func:`run_one`'s result) failed: FCD rows on a lane that does
+    not exist there; SUMO: collisions, vehicles that left on another edge than their
+    route's last; engine: a lane-change log other than the kernel's count, a flow from the
+    FCD and from the engine's detectors that differ by more than DETECTOR_AGREEMENT."""
+    out = []
+    if m["off_road_rows"]:
+        out.append(f"{label}: {m['off_road_rows']} FCD rows on a lane that does not exist "
+                   f"there")
+    if label == y.SUMO_LABEL:
+        if m["collisions"]:
+            out.append(f"SUMO collisions {m['collisions']}")
+        if m["wrong_exits"]:
+            out.append(f"SUMO: {m['wrong_exits']} vehicles left on another edge than their "
+                       f"route's last")
+        return out
+    if m["logged_changes"] != m["kernel_changes"]:
+        out.append(f"{label}: {m['logged_changes']} lane changes in the log, "
+                   f"{m['kernel_changes']} by the kernel's count")
+    for b, d in m["bottlenecks"].items():
+        if abs(d["detector_flow"] - d["flow"]) > DETECTOR_AGREEMENT * d["flow"]:
+            out.append(f"{label}: {b}: flow {d['flow']:.0f} veh/h from the FCD, "
+                       f"{d['detector_flow']:.0f} from the engine's detectors")
+    return out
 
 
 def cached_run(cache: Path | None, task: tuple) -> dict | None:
-    """The outcome of ``task`` (:func:`run_seed`'s arguments) stored in the folder
+    """The outcome of ``task`` (:func:`run_one`'s arguments) stored in the folder
     ``cache`` (None: no cache), with the code version that measured it ("version"), or
     None when it is not there."""
     if cache is None:
@@ -636,8 +657,8 @@ def main(argv=None) -> int:
                     help="SUMO departSpeed of the arrivals (default desired)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     ap.add_argument("--cache", default=None, metavar="DIR",
-                    help="keep each seed's outcome in this folder and reuse it (same case, "
-                         "seed, settings and presets)")
+                    help="keep each simulator's run of a seed in this folder and reuse it "
+                         "(same case, seed, settings, preset, SUMO drivers)")
     ap.add_argument("--out", default=None, help="also write the Markdown tables to this file")
     args = ap.parse_args(argv)
     wanted = args.cases.split(",")
@@ -648,22 +669,36 @@ def main(argv=None) -> int:
     version = y.code_version()
     cache = Path(args.cache) if args.cache else None
     labels = [y.SUMO_LABEL] + [f"engine {p}" for p in args.preset or []]
-    tasks = []
+    tasks = []  # run_one's arguments: the engines', then SUMO's driving the first's drivers
     for name, _, scenario, inflow, ramp_inflow in CASES:
-        if name in wanted:
-            point = y.base_point(scenario, "none", inflow, args.horizon)
-            engines = [(f"engine {p}", {**point, "preset": p}) for p in args.preset or []]
-            tasks += [(name, seed, point, ramp_inflow, engines, args.depart_speed)
-                      for seed in seeds]
+        if name not in wanted:
+            continue
+        point = y.base_point(scenario, "none", inflow, args.horizon)
+        engines = [(f"engine {p}", {**point, "preset": p}) for p in args.preset or []]
+        spread = case_spec(engines[0][1], 0).idm.v0_spread if engines else 0.0
+        for seed in seeds:
+            tasks += [(lab, name, seed, p, ramp_inflow, None, None) for lab, p in engines]
+            tasks.append((y.SUMO_LABEL, name, seed, point, ramp_inflow, spread,
+                          args.depart_speed))
     t0 = time.time()
     done = {k: cached_run(cache, t) for k, t in enumerate(tasks)}
     todo = [k for k, o in done.items() if o is None]
-    fresh = y.run_tasks(run_seed, [tasks[k] for k in todo], args.jobs,
-                        lambda o: f"{o['case']} seed {o['seed']}")
+    fresh = y.run_tasks(run_one, [tasks[k] for k in todo], args.jobs,
+                        lambda o: f"{o['case']} seed {o['seed']} {o['label']}")
     for o in fresh:
-        k = next(k for k in todo if tasks[k][:2] == (o["case"], o["seed"]))
+        k = next(k for k in todo if tasks[k][:3] == (o["label"], o["case"], o["seed"]))
         done[k] = store_run(cache, version, tasks[k], o)
-    outcomes = [done[k] for k in range(len(tasks))]
+    outcomes, warn = {}, []
+    for k, task in enumerate(tasks):
+        o = done[k]
+        run = outcomes.setdefault((o["case"], o["seed"]), {
+            "case": o["case"], "seed": o["seed"], "results": {}})
+        run["results"][o["label"]] = o["result"]
+        if o["label"] == y.SUMO_LABEL:
+            run["v0_spread"] = task[5]
+        warn += [f"{o['case']} seed {o['seed']}: {c}" for c in run_checks(o["label"],
+                                                                          o["result"])]
+    outcomes = list(outcomes.values())
     spreads = "/".join(sorted({f"{o['v0_spread']:g}" for o in outcomes}))
     setup = (f"seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}), horizon {args.horizon:g} s, "
              f"humans only, no incident; SUMO: native LC2013 (defaults, "
@@ -672,14 +707,13 @@ def main(argv=None) -> int:
              f"{FCD_PERIOD:g} s, both up to the horizon; discharge flow: over x_b + "
              f"{DOWNSTREAM:g} m in the {INTERVAL:g} s intervals with mean speed < "
              f"{V_QUEUE:g} m/s within {ZONE:g} m of x_b - {UPSTREAM:g} m")
-    older = sorted({o["version"] for o in outcomes} - {version})
+    older = sorted({o["version"] for o in done.values()} - {version})
     if older:
         setup += f"; runs from the cache measured with {', '.join(older)}"
     body = tables(outcomes, labels)
     if len(labels) > 1:
         body += "\nThe engine against SUMO:\n\n" + comparison(outcomes, labels)
-    warn = [f"{o['case']} seed {o['seed']}: {c}" for o in outcomes for c in o["checks"]]
-    sumo_wall = sum(o["results"][y.SUMO_LABEL]["wall"] for o in fresh)
+    sumo_wall = sum(o["result"]["wall"] for o in fresh if o["label"] == y.SUMO_LABEL)
     reused = f", {len(tasks) - len(fresh)} of {len(tasks)} from the cache" if cache else ""
     y.report("lc_corridor", argv, version, setup, body, warn,
              f"wall time {time.time() - t0:.0f} s with {args.jobs} processes{reused}; SUMO "
