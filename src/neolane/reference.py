@@ -11,7 +11,11 @@ Units are SI throughout: positions and gaps [m], speeds [m/s], accelerations [m/
 times [s].
 
 One step of length dt (docs/model.md, "order within a step"):
-1. broadcast update (every ``detection.period`` s, when some class reads it);
+0. incidents: those whose end has come are removed, those whose start has come appear
+   where their place is free;
+1. broadcast update (every ``detection.period`` s, when some class reads it) and, on the
+   per-vehicle reception path (V2X: latency, loss, range, several blockages), the
+   delivery of the update computed ``latency`` ago to each reading vehicle;
 2. lane-change decisions of every eligible vehicle on the state at t, then their
    application front to back, each re-checked for safety on the lanes as changed;
 3. IDM + noise, ballistic update front to back in each lane, overlap guard, waiting at
@@ -51,8 +55,12 @@ from neolane.layout import (
     TT_SUM, VEH_STEPS, WAITING,
 )
 from neolane.settings import IDMParams, RunSpec, Weights
-from neolane.settings.geometry import CLOSURE_START, ONRAMP_END, Geometry
-from neolane.rng import STREAM_ACCEL, STREAM_DETECTION, normal_py
+from neolane.settings.geometry import CLOSURE_START, ONRAMP_END, Closure, Geometry
+from neolane.settings.spec import ExtraIncident
+from neolane.rng import (
+    STREAM_ACCEL, STREAM_DETECTION, _GAMMA, _MASK, _TWO_POW_M53, _mix_py, normal_py,
+    stream_key_py,
+)
 
 GAP_MIN = 0.01
 """IDM gaps below this [m] are evaluated at this value."""
@@ -71,6 +79,21 @@ front is less than this far ahead of the ego's is strategic [m] (LC2013's
 REACT_TO_STOPPED_DISTANCE)."""
 OBSTACLE = -1
 """The class of a lane-end obstacle: a stopped virtual vehicle, never on a lane list."""
+STREAM_V2X = 3
+"""Key stream of the reception draws: i = vehicle id, k = 64 u (loss) and 64 u + 1 + b
+(the distance reception of blockage b) for broadcast update u."""
+SIDELINK_PRR = ((0.0, 1.0), (100.0, 0.96), (300.0, 0.69), (500.0, 0.53))
+"""(distance [m], packet reception ratio [-]) of the sidelink profile, linear in between,
+held at the last beyond it (5G NR sidelink, WiLabV2Xsim's highway example)."""
+TIME_EPS = 1e-9
+"""Tolerance [s] when comparing an incident's start or end, or an age, with the clock."""
+
+
+def uniform_py(seed: int, stream: int, i: int, k: int) -> float:
+    """Draw k of the stream (seed, stream, i), uniform in [0, 1): the top 53 bits of
+    mix(stream_key + (k + 1) GAMMA) (the counter-based scheme of neolane.rng)."""
+    return (_mix_py((stream_key_py(seed, stream, i) + (k + 1) * _GAMMA) & _MASK) >> 11) \
+        * _TWO_POW_M53
 
 
 @dataclass(eq=False)
@@ -80,8 +103,11 @@ class Vehicle:
     lane change [s]; last_from, last_change: the lane left with its last change and when
     [s]; wish, wish_since, wish_gain: the direction wanted at the last decisions, since when
     [s] and its accumulated relative gain [s] (:func:`hold`); entered: its insertion time
-    [s]; v0: its desired speed [m/s] (the incident vehicle's: idm.v0, its own speed is
-    spec.incident.speed); cls: HUMAN / CAV / INCIDENT; route: MAIN / RAMP / FAILED.
+    [s]; v0: its desired speed [m/s] (an incident vehicle's: idm.v0, its own speed is
+    its incident's); cls: HUMAN / CAV / INCIDENT; route: MAIN / RAMP / FAILED; incident:
+    an incident vehicle's settings (settings.ExtraIncident: kind, speed, start, end);
+    held: the broadcast rows it has received, blockage index -> (row, step it was
+    computed at), and bad: its Gilbert-Elliott reception state (V2X reception).
     Compared by identity (eq=False), so list look-ups find this very vehicle."""
 
     vid: int
@@ -103,6 +129,9 @@ class Vehicle:
     ramp_pos: float = math.inf
     ramp_lane: int = TARGET_LANE
     waited: set = field(default_factory=set)
+    incident: ExtraIncident | None = None
+    held: dict = field(default_factory=dict)
+    bad: bool = False
 
 
 # ---------------------------------------------------------------------------------------
@@ -315,12 +344,14 @@ def change_is_safe(ego: Vehicle, leader: Vehicle | None, follower: Vehicle | Non
 
 @dataclass
 class Broadcast:
-    """The incident broadcast: x_h, x_t [m], v_avg[lane] [m/s]; valid False: no broadcast."""
+    """The broadcast of one blockage: x_h, x_t [m], v_avg[lane] [m/s] and the blockage's
+    lane (NEO's incident lane); valid False: no broadcast."""
 
     valid: bool = False
     x_head: float = 0.0
     x_tail: float = 0.0
     v_avg: tuple = ()
+    lane: int = -1
 
 
 def anneal(x: float, ramp_pos: float, distance: float) -> float:
@@ -381,17 +412,15 @@ def downstream_gain(x: float, v: float, bc: Broadcast, lane: int, target: int,
     return idm(h_d, v, bc.v_avg[target], p, v0) - idm(h_d, v, bc.v_avg[lane], p, v0)
 
 
-def blockage_lane(spec: RunSpec, geo: Geometry) -> int:
-    """The lane of the blockage the broadcast describes: the incident vehicle's, else (a
-    road without one) the first closure's."""
-    if spec.incident.kind == "none" and geo.blockage is not None:
-        return geo.blockage[0]
-    return spec.incident.lane
+def blockages(spec: RunSpec, incidents: list[Vehicle]) -> list:
+    """The blockages a run broadcasts, in row order: its incident vehicles (Incident.all's
+    order, i.e. by id) and then every closure of road.closures (Road's sorted order)."""
+    return list(incidents) + list(spec.road.closures)
 
 
-def detect(spec: RunSpec, lanes: Lanes, incident: Vehicle | None) -> Broadcast:
-    """The true broadcast from the current state: of the incident vehicle while it is on
-    the road, else (a road without one) of the first closure, whose head x_h is its start.
+def detect(spec: RunSpec, lanes: Lanes, blockage: Vehicle | Closure) -> Broadcast:
+    """The true broadcast of a blockage from the current state: an incident vehicle
+    (invalid while it is not on the road), or a closure, whose head x_h is its start.
 
     The queue is walked upstream from the head in the blockage lane, as docs/model.md
     states for the incident vehicle: a vehicle belongs to it while slower than
@@ -402,18 +431,18 @@ def detect(spec: RunSpec, lanes: Lanes, incident: Vehicle | None) -> Broadcast:
     lane at x_h, as the incident vehicle counts in its own (so a closed lane nobody queues
     in does not look free)."""
     det = spec.detection
-    if incident is not None:
-        if incident not in lanes[incident.lane]:
+    if isinstance(blockage, Vehicle):
+        if blockage not in lanes[blockage.lane]:
             return Broadcast(valid=False)
-        queue_lane = lanes[incident.lane]
-        x_head = incident.x
-        behind = queue_lane[queue_lane.index(incident) + 1:]
-    elif lanes.geo.blockage is not None:
-        lane, x_head = lanes.geo.blockage
-        behind = [veh for veh in lanes[lane] if veh.x <= x_head]
+        lane = blockage.lane
+        queue_lane = lanes[lane]
+        x_head = blockage.x
+        behind = queue_lane[queue_lane.index(blockage) + 1:]
+        closed_lane = -1
     else:
-        return Broadcast(valid=False)
-    closed_lane = lane if incident is None else -1  # a closure: its head is a stopped vehicle
+        lane, x_head = blockage.lane, blockage.start
+        behind = [veh for veh in lanes[lane] if veh.x <= x_head]
+        closed_lane = lane  # a closure: its head is a stopped vehicle
     x_tail = x_head
     x_ahead = x_head
     for veh in behind:
@@ -423,31 +452,135 @@ def detect(spec: RunSpec, lanes: Lanes, incident: Vehicle | None) -> Broadcast:
         else:
             break
     v_avg = []
-    for index, lane in enumerate(lanes):
-        near = [veh.v for veh in lane if abs(veh.x - x_tail) <= det.window]
+    for index, vehicles in enumerate(lanes):
+        near = [veh.v for veh in vehicles if abs(veh.x - x_tail) <= det.window]
         if index == closed_lane and abs(x_head - x_tail) <= det.window:
             near.append(0.0)  # the closure's head, standing in for a stopped incident vehicle
         total = 0.0
         for s in near:
             total += s
         v_avg.append(total / len(near) if near else spec.idm.v0)
-    return Broadcast(True, x_head, x_tail, tuple(v_avg))
+    return Broadcast(True, x_head, x_tail, tuple(v_avg), lane)
 
 
-def with_noise(bc: Broadcast, spec: RunSpec, seed: int, update: int) -> Broadcast:
-    """Broadcast update number ``update`` with detection noise: N(0, sigma_x) on x_h and
-    x_t (quantities 0, 1), N(0, sigma_v) on v_avg[l] (quantity 2 + l) clipped at 0."""
+def with_noise(bc: Broadcast, spec: RunSpec, seed: int, update: int, row: int = 0
+               ) -> Broadcast:
+    """Broadcast update number ``update`` of blockage ``row`` with detection noise:
+    N(0, sigma_x) on x_h and x_t (quantities 32 row + 0, 1), N(0, sigma_v) on v_avg[l]
+    (quantity 32 row + 2 + l) clipped at 0."""
     if not bc.valid:
         return bc
     sx, sv = spec.detection.sigma_x, spec.detection.sigma_v
     x_head, x_tail, v_avg = bc.x_head, bc.x_tail, list(bc.v_avg)
+    q = 32 * row
     if sx > 0.0:
-        x_head += sx * normal_py(seed, STREAM_DETECTION, 0, update)
-        x_tail += sx * normal_py(seed, STREAM_DETECTION, 1, update)
+        x_head += sx * normal_py(seed, STREAM_DETECTION, q + 0, update)
+        x_tail += sx * normal_py(seed, STREAM_DETECTION, q + 1, update)
     if sv > 0.0:
-        v_avg = [max(0.0, s + sv * normal_py(seed, STREAM_DETECTION, 2 + lane, update))
+        v_avg = [max(0.0, s + sv * normal_py(seed, STREAM_DETECTION, q + 2 + lane, update))
                  for lane, s in enumerate(v_avg)]
-    return Broadcast(True, x_head, x_tail, tuple(v_avg))
+    return Broadcast(True, x_head, x_tail, tuple(v_avg), bc.lane)
+
+
+# ---------------------------------------------------------------------------------------
+# V2X reception (the per-vehicle path)
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Reception:
+    """The reception parameters of a run on the per-vehicle path: delay [steps]
+    D = ceil(latency / dt) (to 1e-9), loss [-], burst [updates] (inf: independent losses),
+    range [m] and max_age [s] (inf: none), sidelink: the distance reception of
+    SIDELINK_PRR applies, readers: the classes that read the broadcast."""
+
+    delay: int
+    loss: float
+    burst: float
+    range: float
+    max_age: float
+    sidelink: bool
+    readers: frozenset
+
+    @classmethod
+    def of(cls, spec: RunSpec) -> "Reception":
+        d = spec.detection
+        inf = math.inf
+        return cls(max(0, math.ceil(d.latency / spec.sim.dt - 1e-9)), d.loss,
+                   inf if d.burst is None else d.burst, inf if d.range is None else d.range,
+                   inf if d.max_age is None else d.max_age, d.profile == "sidelink",
+                   frozenset(c for c, w in ((HUMAN, spec.human), (CAV, spec.cav))
+                             if w.uses_broadcast))
+
+
+def sidelink_prr(d: float) -> float:
+    """Packet reception ratio [-] of the sidelink profile at distance d >= 0 [m]: linear
+    between the points of SIDELINK_PRR, held at the last one beyond it."""
+    for (d0, p0), (d1, p1) in zip(SIDELINK_PRR, SIDELINK_PRR[1:]):
+        if d <= d1:
+            return p0 + (p1 - p0) * (d - d0) / (d1 - d0)
+    return SIDELINK_PRR[-1][1]
+
+
+def update_lost(veh: Vehicle, r: Reception, u1: float) -> bool:
+    """Whether ``veh`` misses the update whose loss draw is u1 [0, 1): independently
+    (burst inf) when u1 < loss; else by its Gilbert-Elliott state, advanced first (good
+    -> bad when u1 < loss / (burst (1 - loss)), bad stays bad when u1 < 1 - 1 / burst):
+    lost while bad."""
+    if r.burst == math.inf:
+        return u1 < r.loss
+    if veh.bad:
+        veh.bad = u1 < 1.0 - 1.0 / r.burst
+    else:
+        veh.bad = u1 < r.loss / (r.burst * (1.0 - r.loss))
+    return veh.bad
+
+
+def receive(veh: Vehicle, rows: list[Broadcast], k_u: int, u: int, r: Reception,
+            seed: int) -> None:
+    """Deliver update number u, computed at step k_u, to the reading vehicle ``veh``: one
+    loss outcome for all rows (update_lost, draw U1 = uniform(seed, STREAM_V2X, id, 64 u));
+    an invalid row is then received; a valid one only within range (x_t - x <= range) and,
+    sidelink, when U2(b) = uniform(seed, STREAM_V2X, id, 64 u + 1 + b) < PRR(max(0,
+    x_t - x)). A received row replaces the one held of its blockage."""
+    if update_lost(veh, r, uniform_py(seed, STREAM_V2X, veh.vid, 64 * u)):
+        return
+    for b, row in enumerate(rows):
+        if row.valid:
+            if r.range < math.inf and row.x_tail - veh.x > r.range:
+                continue
+            if r.sidelink and not (uniform_py(seed, STREAM_V2X, veh.vid, 64 * u + 1 + b)
+                                   < sidelink_prr(max(0.0, row.x_tail - veh.x))):
+                continue
+        veh.held[b] = (row, k_u)
+
+
+def usable_rows(held: dict, k: int, dt: float, max_age: float) -> list[int]:
+    """The blockages whose held row is usable at step k: valid and computed at most
+    max_age [s] (to 1e-9 s) ago (dt [s]); in blockage order."""
+    return [b for b in sorted(held) if held[b][0].valid
+            and (k - held[b][1]) * dt <= max_age + TIME_EPS]
+
+
+def read_row(held: dict, x: float, k: int, dt: float, max_age: float) -> int | None:
+    """The blockage whose held row a vehicle at x [m] reads at step k: among the usable
+    rows (usable_rows), the one with the smallest head x_h > x, else the one with the
+    largest x_h; on equal heads the lower blockage index; None when none is usable."""
+    usable = usable_rows(held, k, dt, max_age)
+    ahead = [b for b in usable if held[b][0].x_head > x]
+    if ahead:
+        return min(ahead, key=lambda b: (held[b][0].x_head, b))
+    if usable:
+        return max(usable, key=lambda b: (held[b][0].x_head, -b))
+    return None
+
+
+def information_age(held: dict, k: int, dt: float, max_age: float) -> float:
+    """Age [s] at step k of a vehicle's information: since the newest computation among
+    its usable rows (usable_rows); +inf when none is usable."""
+    usable = usable_rows(held, k, dt, max_age)
+    if not usable:
+        return math.inf
+    return (k - max(held[b][1] for b in usable)) * dt
 
 
 # ---------------------------------------------------------------------------------------
@@ -492,7 +625,7 @@ def incentive(spec: RunSpec, lanes: Lanes, ego: Vehicle, target: int, cur_leader
         h_new = mandatory_headway(ego.x, target, ramp, ramp_lane, lc.x_safe)
         behind_queue = ego.x < bc.x_tail or (ego.lane == ramp_lane and ego.x < bc.x_head)
         if w.realign and bc.valid and behind_queue and bc.x_head < ramp:
-            inc_lane = blockage_lane(spec, geo)
+            inc_lane = bc.lane
             side = inc_lane + 1 if inc_lane + 1 < geo.n_lanes else inc_lane - 1
             x_int = overtaking_point(ego.x, bc.x_head, bc.v_avg[inc_lane], bc.v_avg[side])
             h_old = realign(h_old, ramp, bc.x_tail, x_int, lc.x_safe)
@@ -512,8 +645,7 @@ def incentive(spec: RunSpec, lanes: Lanes, ego: Vehicle, target: int, cur_leader
     if ego.route == RAMP and w.lambda_d_routed is not None:
         lambda_d = w.lambda_d_routed
     term_d = 0.0
-    if lambda_d > 0.0 and bc.valid and downstream_applies(w, ego.lane, target,
-                                                           blockage_lane(spec, geo)):
+    if lambda_d > 0.0 and bc.valid and downstream_applies(w, ego.lane, target, bc.lane):
         term_d = lambda_d * downstream_gain(ego.x, ego.v, bc, ego.lane, target, p, ego.v0)
     return term_s + term_m + term_d, change_reason(term_s, term_m, term_d)
 
@@ -759,9 +891,12 @@ def insertion_speed(leader: Vehicle | None, pos: float, p: IDMParams,
 # ---------------------------------------------------------------------------------------
 
 class _Run:
-    """The state of one reference run and its step phases."""
+    """The state of one reference run and its step phases. per_vehicle: force the
+    per-vehicle reception path (True) or the shared broadcast (False); None: the path the
+    spec needs (per-vehicle unless detection.ideal with at most one blockage)."""
 
-    def __init__(self, spec: RunSpec, seed: int, record_every: int, detectors=None):
+    def __init__(self, spec: RunSpec, seed: int, record_every: int, detectors=None,
+                 per_vehicle: bool | None = None):
         self.spec = spec
         self.seed = seed
         self.record_every = record_every
@@ -776,16 +911,20 @@ class _Run:
         self.metrics = np.zeros(N_METRICS)
         self.fcd: list[tuple] = []
         self.log: list[tuple] = []
+        self.step = -1
+        self.incidents = self.incident_vehicles()
+        self.incident_exited = False
+        self.to_appear = [veh for veh in self.incidents if veh.incident.start > 0.0]
+        for veh in self.incidents:
+            if veh.incident.start == 0.0:
+                self.place(veh)
+        self.blockages = blockages(spec, self.incidents)
+        if per_vehicle is None:
+            per_vehicle = not spec.detection.ideal or len(self.blockages) > 1
+        self.reception = Reception.of(spec) if per_vehicle else None
+        self.sent: dict[int, tuple[int, list[Broadcast]]] = {}  # step -> (update, rows)
         self.bc = Broadcast(valid=False)
         self.bc_every = max(1, int(round(spec.detection.period / self.dt)))
-        self.incident: Vehicle | None = None
-        self.incident_exited = False
-        inc = spec.incident
-        if inc.kind != "none":
-            speed = 0.0 if inc.kind == "stopped" else inc.speed
-            self.incident = Vehicle(0, INCIDENT, MAIN, inc.lane, inc.pos, speed,
-                                    v0=spec.idm.v0)
-            self.lanes[inc.lane].append(self.incident)
         self.uses_bc = spec.reads_broadcast
         self.advice: dict[int, float] = {}  # vehicle id -> acceleration cap [m/s2]
         self.draining = False
@@ -798,20 +937,90 @@ class _Run:
             n_int = max(1, math.ceil(spec.sim.horizon / detectors.interval - 1e-9))
             self.det = np.zeros((n_int, len(detectors.positions), nl, 4))
 
+    def incident_vehicles(self) -> list[Vehicle]:
+        """The incident vehicles of Incident.all, not yet on the road: the first has id 0,
+        the k-th further one id n_arrivals + k (after the arrivals' ids 1..n_arrivals);
+        stopped ones at speed 0, slow ones at their speed."""
+        n = len(self.arrivals)
+        out = []
+        for k, inc in enumerate(self.spec.incident.all):
+            speed = 0.0 if inc.kind == "stopped" else inc.speed
+            out.append(Vehicle(0 if k == 0 else n + k, INCIDENT, MAIN, inc.lane, inc.pos,
+                               speed, v0=self.spec.idm.v0, incident=inc))
+        return out
+
+    def place(self, veh: Vehicle) -> None:
+        """Put an incident vehicle on its lane at its place: behind every vehicle at
+        x >= its position, with acceleration 0."""
+        lane = self.lanes[veh.lane]
+        veh.accel = 0.0
+        lane.insert(sum(1 for other in lane if other.x >= veh.x), veh)
+
     def count(self, cls: int, column: int, amount: float = 1.0) -> None:
         """Add to a per-class metric column (of the drain's scratch while draining)."""
         self.acc[cls * N_PER_CLASS + column] += amount
 
+    # 0 ---------------------------------------------------------------------------------
+    def update_incidents(self, t: float) -> None:
+        """At t [s]: remove every incident vehicle on the road whose end has come
+        (end <= t, to 1e-9 s); then every one not yet appeared whose start has come
+        appears at its place (stopped, or at its speed) if no vehicle of its lane is less
+        than a vehicle length from it, else it tries again at the next step. Each appears
+        once (one that left by the road end, or was removed, is gone for good); the
+        appearance does not look at the end (one blocked until after its end appears and
+        is removed at the next step)."""
+        for veh in self.incidents:
+            end = veh.incident.end
+            lane = self.lanes[veh.lane]
+            if end is not None and end <= t + TIME_EPS and veh in lane:
+                lane.remove(veh)
+        for veh in list(self.to_appear):
+            inc = veh.incident
+            if inc.start > t + TIME_EPS or any(abs(other.x - inc.pos) < self.spec.idm.length
+                                               for other in self.lanes[veh.lane]):
+                continue
+            self.to_appear.remove(veh)
+            self.place(veh)
+
     # 1 ---------------------------------------------------------------------------------
     def update_broadcast(self, step: int) -> None:
-        """Refresh the broadcast at every period (held in between)."""
-        if not self.uses_bc or step % self.bc_every != 0:
+        """Every period (update number u = step // period steps): the broadcast of the
+        blockage, with noise, shared by every vehicle and held in between; on the
+        per-vehicle path the noisy row of every blockage (:func:`blockages`), and at each
+        step the delivery (:func:`receive`) of the update computed ``delay`` steps ago to
+        every reading vehicle on the road."""
+        if not self.uses_bc:
             return
-        if self.incident_exited:
-            self.bc = Broadcast(valid=False)
+        if self.reception is None:
+            if step % self.bc_every == 0 and self.blockages:
+                self.bc = with_noise(detect(self.spec, self.lanes, self.blockages[0]),
+                                     self.spec, self.seed, step // self.bc_every)
             return
-        self.bc = with_noise(detect(self.spec, self.lanes, self.incident), self.spec,
-                             self.seed, step // self.bc_every)
+        if step % self.bc_every == 0:
+            u = step // self.bc_every
+            self.sent[step] = (u, [with_noise(detect(self.spec, self.lanes, blk), self.spec,
+                                              self.seed, u, b)
+                                   for b, blk in enumerate(self.blockages)])
+        k_u = step - self.reception.delay
+        if k_u not in self.sent:
+            return
+        u, rows = self.sent.pop(k_u)
+        for lane in self.lanes:
+            for veh in lane:
+                if veh.cls in self.reception.readers:
+                    receive(veh, rows, k_u, u, self.reception, self.seed)
+
+    def broadcast_of(self, veh: Vehicle) -> Broadcast:
+        """The broadcast ``veh`` reads at the current step: the shared one, or on the
+        per-vehicle path the held row :func:`read_row` picks (invalid when none, or for a
+        class that does not read the broadcast)."""
+        r = self.reception
+        if r is None:
+            return self.bc
+        if veh.cls not in r.readers:
+            return Broadcast(valid=False)
+        b = read_row(veh.held, veh.x, self.step, self.dt, r.max_age)
+        return Broadcast(valid=False) if b is None else veh.held[b][0]
 
     # 2 ---------------------------------------------------------------------------------
     def decide(self, t: float) -> list[tuple[Vehicle, int]]:
@@ -827,7 +1036,7 @@ class _Run:
         for lane in lanes:
             for veh in lane:
                 if may_change(spec, veh, t):
-                    d, g = wanted_direction(spec, lanes, veh, self.bc)
+                    d, g = wanted_direction(spec, lanes, veh, self.broadcast_of(veh))
                     leader, _ = lanes.own(veh)
                     d = hold(spec, veh, d, g, t, strategic_change(
                         self.geo, veh, d, leader, lanes.own_end(veh)))
@@ -866,7 +1075,7 @@ class _Run:
                 continue
             cur_leader, cur_follower = self.lanes.own(veh)
             _, reason = incentive(spec, self.lanes, veh, target, cur_leader, cur_follower,
-                                  new_leader, new_follower, self.bc)
+                                  new_leader, new_follower, self.broadcast_of(veh))
             self.lanes[origin].remove(veh)
             veh.lane = target
             self.lanes[target].append(veh)
@@ -900,10 +1109,10 @@ class _Run:
                 leader_new = ahead_new if in_stretch else None
                 if leader_old is None and end < math.inf:  # the lane-end obstacle
                     leader_old = (end + p.length, 0.0)
-                if veh.cls == INCIDENT and spec.incident.kind == "stopped":
+                if veh.cls == INCIDENT and veh.incident.kind == "stopped":
                     acc, x_new, v_new = 0.0, x, 0.0
                 else:
-                    v0 = spec.incident.speed if veh.cls == INCIDENT else veh.v0
+                    v0 = veh.incident.speed if veh.cls == INCIDENT else veh.v0
                     if leader_old is None:
                         acc = idm(math.inf, v, 0.0, p, v0)
                     else:
@@ -978,7 +1187,8 @@ class _Run:
             for veh in lane:
                 if veh.x >= road.length:
                     if veh.cls == INCIDENT:
-                        self.incident_exited = True
+                        if veh.vid == 0:  # stop_when_incident_exits looks at id 0 only
+                            self.incident_exited = True
                     else:
                         self.count(veh.cls, EXITED_END)
                         self.count(veh.cls, DISTANCE, veh.x - veh.entrance_pos)
@@ -1077,12 +1287,14 @@ class _Run:
                                  veh.cls, veh.route))
 
     def run(self) -> Recording:
-        """Step to the horizon (or until a slow incident vehicle leaves)."""
+        """Step to the horizon (or until the slow incident vehicle of id 0 leaves)."""
         t_end = t_last = self.n_steps * self.dt
         for step in range(-1, self.n_steps + self.spec.sim.drain_steps):  # -1: t = 0
             t = step * self.dt
             t_new = (step + 1) * self.dt
+            self.step = step
             if step >= 0:
+                self.update_incidents(t)
                 self.update_broadcast(step)
                 self.apply(self.decide(t), t)
                 self.move(step)
