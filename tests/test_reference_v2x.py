@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers import frames, min_gap
+from helpers import min_gap
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_reference_parity import assert_same, both

@@ -1097,7 +1097,7 @@ class _Run:
         the waiting at lane ends. A vehicle's leader is the one ahead of it at t when in
         its stretch, else its stretch's lane-end obstacle (gap x_lead - length - x with
         x_lead = end + length, speed 0), which the guard enforces as x' <= end, v' = 0."""
-        spec, p, dt = self.spec, self.spec.idm, self.dt
+        p, dt = self.spec.idm, self.dt
         for lane_index, lane in enumerate(self.lanes):
             ahead_old: tuple[float, float] | None = None  # (x, v) at t of the one ahead
             ahead_new: tuple[float, float] | None = None  # (x, v) at t + dt
