@@ -1,6 +1,6 @@
 """The reference stepper with incidents that appear, clear and come several at a time, and
-with the per-vehicle V2X reception of the broadcast (tools' contract of issue 25, sections
-A-D; docs/model.md, "V2X reception", "Incidents with a lifetime").
+with the per-vehicle V2X reception of the broadcast (docs/model.md, "V2X reception",
+"Incidents with a lifetime").
 
 Invariants of the reference's own runs (no overlap, clearing incidents, the latency and
 maximum age of what a vehicle reads, lossy reception, the reception draws' independence,
