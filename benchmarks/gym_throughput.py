@@ -3,13 +3,15 @@ decisions per second, against the engine alone and highway-env's ``highway-v0`` 
 the same run, all on one thread.
 
     python -m benchmarks.gym_throughput [--batch 256] [--steps 400] [--highway-steps 20]
+                                        [--scenario corridor]
 
 A CAV decision is one agent's action consumed by a step (one CAV on the road, any action;
 those whose decision is taken at that step, the cooldown over, are counted apart as
 "ready"). The vector env steps the paper's discretionary scenario (stopped incident,
-1200 veh/h/lane, 20% CAVs) with uniformly random actions, timed after a warm-up of
-150 s (the road filled, the queue at the incident formed); the engine alone runs 32 runs
-of 1200 s of the same scenario. highway-v0 (pip install 'neolane[bench]') runs with its
+1200 veh/h/lane, 20% CAVs; ``--scenario`` another, with its default incident, e.g. the
+corridor road) with uniformly random actions, timed after a warm-up of 150 s (the road
+filled, the queue at the incident formed); the engine alone runs 32 runs of the same
+scenario's horizon (1200 s). highway-v0 (pip install 'neolane[bench]') runs with its
 default configuration (50 vehicles, 15 Hz simulation, one action per second), random
 actions.
 """
@@ -32,11 +34,11 @@ from neolane.gym.observation import READY
 SETTINGS = {"penetration": 0.2}
 
 
-def vector_env_rate(batch: int, steps: int, warmup: int) -> dict:
-    """Decisions/s (and env steps/s, vehicle-steps/s) of the vector env after ``warmup``
-    steps, over ``steps`` steps of random actions."""
-    env = LaneChangeVectorEnv("discretionary", num_envs=batch, incident="stopped",
-                              max_agents=128, copy=False, **SETTINGS)
+def vector_env_rate(scenario: str, batch: int, steps: int, warmup: int) -> dict:
+    """Decisions/s (and env steps/s, vehicle-steps/s) of the vector env on ``scenario``
+    after ``warmup`` steps, over ``steps`` steps of random actions."""
+    env = LaneChangeVectorEnv(scenario, num_envs=batch, max_agents=128, copy=False,
+                              **SETTINGS)
     rng = np.random.default_rng(0)
     pool = rng.integers(0, 3, (8, batch, 128))
     obs, _ = env.reset(seed=0)
@@ -57,9 +59,9 @@ def vector_env_rate(batch: int, steps: int, warmup: int) -> dict:
             "cavs_per_run": decisions / steps / batch}
 
 
-def engine_rate(batch: int) -> float:
-    """Vehicle-steps/s of the engine alone on the same scenario (1200 s runs)."""
-    spec = scenarios.build("discretionary", "stopped", **SETTINGS)
+def engine_rate(scenario: str, batch: int) -> float:
+    """Vehicle-steps/s of the engine alone on ``scenario`` (its horizon, 1200 s)."""
+    spec = scenarios.build(scenario, **SETTINGS)
     engine.simulate([spec], [0])
     t0 = time.perf_counter()
     raw = engine.simulate([spec] * batch, list(range(batch)))  # 1200 s runs
@@ -94,6 +96,7 @@ def highway_rate(steps: int) -> dict | None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="discretionary", choices=scenarios.SCENARIOS)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--warmup", type=int, default=600, help="steps before timing (150 s)")
@@ -103,12 +106,12 @@ def main() -> None:
     numba.set_num_threads(1)
     print(f"machine: {platform.processor() or platform.machine()}, python "
           f"{platform.python_version()}, numba {numba.__version__}, one thread")
-    vec = vector_env_rate(args.batch, args.steps, args.warmup)
-    eng = engine_rate(min(args.batch, 32))
+    vec = vector_env_rate(args.scenario, args.batch, args.steps, args.warmup)
+    eng = engine_rate(args.scenario, min(args.batch, 32))
     hw = highway_rate(args.highway_steps) if args.highway_steps > 0 else None
-    result = {"vector_env": vec, "engine_vehicle_steps_per_s": eng, "highway_v0": hw}
+    result = {"scenario": args.scenario, "vector_env": vec, "engine_vehicle_steps_per_s": eng, "highway_v0": hw}
     print(json.dumps(result, indent=2))
-    print(f"vector env (batch {args.batch}): {vec['decisions_per_s']:.3g} CAV decisions/s "
+    print(f"vector env ({args.scenario}, batch {args.batch}): {vec['decisions_per_s']:.3g} CAV decisions/s "
           f"({vec['ready_decisions_per_s']:.3g} ready), {vec['vehicle_steps_per_s']:.3g} "
           f"vehicle-steps/s = {vec['vehicle_steps_per_s'] / eng:.2f} x the engine alone "
           f"({eng:.3g})")

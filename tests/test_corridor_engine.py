@@ -242,11 +242,3 @@ def test_detectors_on_an_onramp_road():
     assert count.shape == (3, 4)
     assert count[0, 0] == 0.0 and count[2, 0] == 0.0 and count[1, 0] > 0.0
     assert count[:, 1:].min() > 0.0
-
-
-def test_environments_refuse_a_corridor_road():
-    from neolane.gym.batch import RunBatch
-    from neolane.settings import ParamError
-
-    with pytest.raises(ParamError, match="road: the environments run the paper's road"):
-        RunBatch(road_spec("onramp", 60.0), 1)

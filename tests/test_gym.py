@@ -289,3 +289,181 @@ def test_bad_input_is_a_one_line_param_error():
     b.reset([0, 1])
     with pytest.raises(ParamError, match=r"actions: must be an integer array of shape \(2, 4\)"):
         b.step(np.full((2, 4), 3))
+
+
+# corridor roads (docs/model.md, "Corridor roads"): onramp, lane-closure, corridor
+
+def own_model(env):
+    """The env's own CAV model as a scripted policy (exact under any preset's holding
+    rules: the persistence memory is the engine's)."""
+    return lambda obs: env.model_actions(env.run_spec.cav)
+
+
+@pytest.mark.parametrize("scenario, model, preset, scripted, horizon", [
+    ("onramp", "neo", "paper", NEOPolicy, 120.0),
+    ("lane-closure", "human", "realistic", None, 120.0),
+    ("corridor", "neo", "realistic", None, 150.0),
+])
+def test_corridor_roads_step_as_the_engine_bit_for_bit(scenario, model, preset, scripted,
+                                                       horizon):
+    env = LaneChangeEnv(scenario, model=model, max_agents=400, preset=preset,
+                        penetration=0.3, horizon=horizon)
+    assert env.observation_space.shape == (400, O.N_FEATURES + len(O.CORRIDOR))
+    got = play(env, scripted(env) if scripted else own_model(env), seed=5)
+    raw = engine.simulate([env.run_spec], [5])[0]
+    assert got["lane_changes_cav"] > 0 and got["entered_all"] > 0
+    assert {k: float(v).hex() for k, v in got.items()} == hex_metrics(raw)
+
+
+def test_corridor_keep_actions_are_the_engine_without_cav_changes():
+    """No CAV (penetration 0): the environment is the engine's run whatever it is asked;
+    with CAVs that only keep their lane, none changes."""
+    spec = scenarios.build("corridor", horizon=120.0)
+    assert hex_metrics(play(LaneChangeEnv(spec=spec), lambda obs: np.zeros(128, np.int64),
+                            seed=2)) == hex_metrics(engine.simulate([spec], [2])[0])
+    env = LaneChangeEnv("onramp", max_agents=400, penetration=0.5, horizon=120.0)
+    m = play(env, lambda obs: np.zeros(400, np.int64), seed=2)
+    assert m["lane_changes_cav"] == 0.0 and m["lane_changes_human"] > 0
+    assert m["onramp_stops_cav"] > 0  # CAVs kept in the acceleration lane wait at its end
+
+
+def placed(scenario: str, vehicles, **settings):
+    """A RunBatch of one run of ``scenario`` at t = 0 whose road holds exactly
+    ``vehicles`` (lane, x [m], v [m/s], off-ramp index or -1 for through traffic), CAVs
+    ready to change, with the ids of the last arrivals (not due within the step taken);
+    returns it, their ids and their observation rows, in the order given."""
+    from neolane.codes import MAIN, RAMP
+    from neolane.gym import stepping
+
+    b = RunBatch(scenarios.build(scenario, horizon=20.0, **settings), 1, max_agents=8)
+    b.reset([0])
+    s = state_at(b.state, 0)
+    back = s.x.shape[0] - 1
+    ids = [back - 2 - k for k in range(len(vehicles))]  # the last arrivals' ids
+    s.cnt[:] = 0
+    s.order[:, 1] = back
+    for i, (ln, x, v, ramp) in sorted(zip(ids, vehicles), key=lambda iv: -iv[1][1]):
+        s.cnt[ln] += 1
+        s.order[ln, s.cnt[ln]] = i
+        s.order[ln, s.cnt[ln] + 1] = back
+        s.lane[i], s.x[i], s.v[i], s.cls[i] = ln, x, v, L.CAV
+        s.route[i], s.ramp[i] = (MAIN, 0) if ramp < 0 else (RAMP, ramp)
+        s.next_lc[i] = 0.0
+        s.controlled[i] = 1
+    b.n_slots[0] = stepping.observe(b.rp[0], s, b.seeds[0], b.view, b.obs[0], b.slots[0],
+                                    b.geo)
+    row = {int(i): b.obs[0, k] for k, i in enumerate(b.slots[0, :b.n_slots[0]])}
+    return b, ids, [row[i] for i in ids]
+
+
+def side(row, k, name):
+    """Feature ``name`` (observation.PER_SIDE) of side k (0 right, 1 own, 2 left)."""
+    return row[O.SIDE0 + k * len(O.PER_SIDE) + O.PER_SIDE.index(name)]
+
+
+def test_mandatory_distance_and_lanes_by_hand_on_onramp():
+    """onramp: acceleration lane 0 over [800, 1050) m. A CAV at 900 m in it sees its
+    lane end 150 m ahead (end - x: nothing subtracted, the lane-end obstacle's rear) and
+    must go left; as its own leader the obstacle (gap 150 m, speed 0); no lane to its
+    right. One in lane 1 at 700 m has no lane to its right (the acceleration lane starts
+    at 800 m) and no mandatory point (the road length, 2000 m); one in lane 1 at 1000 m
+    has the acceleration lane to its right, the obstacle 50 m ahead there and the first
+    CAV as its follower there (1000 - 5 - 900 = 95 m)."""
+    b, ids, (a, c, d) = placed("onramp", [(0, 900.0, 20.0, -1), (1, 700.0, 25.0, -1),
+                                          (1, 1000.0, 25.0, -1)])
+    assert (a[O.MANDATORY_DISTANCE], a[O.MANDATORY_DIRECTION]) == (150.0, 1.0)
+    assert (side(a, 0, "exists"), side(a, 1, "exists"), side(a, 2, "exists")) == (0, 1, 1)
+    assert (side(a, 1, "lead_gap"), side(a, 1, "lead_speed")) == (150.0, 0.0)
+    assert (c[O.MANDATORY_DISTANCE], c[O.MANDATORY_DIRECTION]) == (2000.0, 0.0)
+    assert (side(c, 0, "exists"), side(c, 2, "exists")) == (0, 1)
+    assert side(d, 0, "exists") == 1 and (side(d, 0, "lead_gap"), side(d, 0, "lead_speed")) == (
+        50.0, 0.0)
+    assert side(d, 0, "follow_gap") == 95.0 and side(d, 0, "follow_speed") == 20.0
+    assert O.action_mask(np.stack([a, c, d])).tolist() == [
+        [True, True, False], [True, True, False], [True, True, True]]
+    # requests into a lane that does not exist there are ignored, the CAVs stay
+    act = np.zeros((1, 8), np.int64)
+    k = {int(i): k for k, i in enumerate(b.slots[0, :b.n_slots[0]])}
+    act[0, k[ids[0]]] = act[0, k[ids[1]]] = 2  # right: no lane -1; none at 700 m
+    b.step(act)
+    assert b.outcome[0, k[ids[0]]] == O.IGNORED and b.outcome[0, k[ids[1]]] == O.IGNORED
+    assert b.state.lane[0, ids[0]] == 0 and b.state.lane[0, ids[1]] == 1
+
+
+def test_mandatory_distance_by_hand_on_closure_and_off_ramp():
+    """lane-closure: lane 0 closed over [1200, 1600) m: a CAV in lane 0 at 1000 m has 200 m
+    to the closure's start, to the left; beside the closure (lane 1 at 1300 m) there is no
+    lane to the right. corridor: off-ramp 0 at 3000 m reached from lane 1: a routed CAV in
+    lane 2 at 2000 m has its failure point 3000 - fail_offset - 2000 m ahead, to the
+    right, and the ramp 1000 m ahead; in lane 1 it has none."""
+    _, _, (a, c) = placed("lane-closure", [(0, 1000.0, 20.0, -1), (1, 1300.0, 20.0, -1)])
+    assert (a[O.MANDATORY_DISTANCE], a[O.MANDATORY_DIRECTION]) == (200.0, 1.0)
+    assert side(c, 0, "exists") == 0 and side(c, 2, "exists") == 1
+    assert c[O.MANDATORY_DISTANCE] == 2000.0
+    fail = 3000.0 - scenarios.build("corridor").road.fail_offset - 2000.0
+    _, _, (a, c) = placed("corridor", [(2, 2000.0, 25.0, 0), (1, 2100.0, 25.0, 0)])
+    assert (a[O.MANDATORY_DISTANCE], a[O.MANDATORY_DIRECTION]) == (fail, -1.0)
+    assert a[O.ROUTED] == 1.0 and a[O.RAMP_DISTANCE] == 1000.0
+    assert (c[O.MANDATORY_DISTANCE], c[O.MANDATORY_DIRECTION]) == (9000.0, 0.0)
+    assert side(c, 0, "exists") == 0  # lane 0 is an acceleration lane, not at 2100 m
+
+
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**20))
+def test_random_requests_on_onramp_respect_the_lanes(seed):
+    """Random requests: every executed change was inside the action mask (the lane existed
+    at the CAV's position), every request outside it is ignored, and every CAV is always
+    on a lane that exists at its position (start <= x <= end)."""
+    from neolane.settings.geometry import Geometry
+
+    env = LaneChangeEnv("onramp", max_agents=200, penetration=0.5, horizon=90.0)
+    geo = Geometry.of(env.run_spec)
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    outside = done = 0
+    while not done:
+        act = np.where(rng.random(200) < 0.3, rng.integers(1, 3, 200), 0)
+        mask = O.action_mask(obs)[np.arange(200), act]
+        new_obs, _, _, done, info = env.step(act)
+        asked = (act > 0) & (obs[:, O.PRESENT] == 1.0)
+        assert (info["outcome"][asked & ~mask] == O.IGNORED).all()
+        assert mask[info["outcome"] == O.EXECUTED].all()
+        outside += int((asked & ~mask & (obs[:, O.READY] == 1.0)).sum())
+        for row in new_obs[new_obs[:, O.PRESENT] == 1.0]:
+            assert geo.stretch(int(row[O.LANE]), float(row[O.POS])) is not None or (
+                geo.lane_end(int(row[O.LANE]), float(row[O.POS]) - 1e-3) == row[O.POS])
+        obs = new_obs
+    assert outside > 0  # ready CAVs did ask for lanes that do not exist
+    assert info["metrics"]["lane_changes_cav"] > 0
+
+
+def test_corridor_same_seed_same_run():
+    """Two environments on corridor, the same seed and actions: the same observations,
+    rewards and metrics."""
+    def run():
+        env = LaneChangeEnv("corridor", max_agents=64, penetration=0.3, horizon=60.0)
+        rng = np.random.default_rng(4)
+        obs, _ = env.reset(seed=9)
+        seen, done = [obs], False
+        while not done:
+            obs, reward, _, done, info = env.step(rng.integers(0, 3, 64))
+            seen.append(obs)
+            seen.append(np.float32(reward))
+        return seen, {k: float(v).hex() for k, v in info["metrics"].items()}
+
+    (a, ma), (b, mb) = run(), run()
+    assert ma == mb and len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_check_env_on_a_corridor_road():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(LaneChangeEnv("lane-closure", max_agents=32, horizon=20.0),
+              skip_render_check=True)
+    env = LaneChangeVectorEnv("onramp", num_envs=2, max_agents=16, penetration=0.5,
+                              horizon=30.0)
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (2, 16, O.N_FEATURES + len(O.CORRIDOR))
+    for _ in range(40):
+        obs, *_ = env.step(env.action_space.sample())
+        assert env.single_observation_space.contains(obs[0])

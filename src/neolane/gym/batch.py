@@ -2,12 +2,14 @@
 from outside: the stepping API under the environments (no Gymnasium dependency).
 
 Usage: ``b = RunBatch(spec, n_runs); b.reset(seeds); while not b.done.all():
-b.step(actions)``; ``b.obs`` [R, K, N_FEATURES] (observation.FEATURES), ``b.slots``
+b.step(actions)``; ``b.obs`` [R, K, n_features] (observation.features(spec)), ``b.slots``
 [R, K] (the CAV ids of the rows, -1 empty), ``b.outcome`` [R, K] (observation.NONE...:
 what became of the last step's actions, by the rows they answered, whose ids are
 ``b.acted``),
 ``b.raw`` [R, N_METRICS] (layout.py accumulators, updated each step), ``b.final``
-(the engine's raw rows of ended runs: metrics.run_metrics reads them).
+(the engine's raw rows of ended runs: metrics.run_metrics reads them). On a corridor road
+the batch steps with the road's compiled geometry and the arrivals' off-ramps, as the
+engine does (engine.simulate).
 """
 
 from __future__ import annotations
@@ -18,14 +20,13 @@ import numpy as np
 from neolane.arrivals import schedule
 from neolane.controller.phase import OVERRIDE_FREE
 from neolane.controller.record import pack_run, pack_weights
-from neolane.engine import arrival_arrays, put_arrivals
+from neolane.engine import arrival_arrays, put_arrivals, road_key
 from neolane.engine.kernel import batch_steps
 from neolane.engine.notice import GYM_SECONDS, before_call
 from neolane.gym import stepping
-from neolane.gym.observation import ACTIONS, N_FEATURES
+from neolane.gym.observation import ACTIONS, features
 from neolane.layout import N_METRICS
 from neolane.settings import ParamError, RunSpec, Weights
-from neolane.settings.geometry import Geometry
 
 
 def check_count(name: str, value, low: int = 1, high: int = 1_000_000) -> int:
@@ -45,28 +46,28 @@ class RunBatch:
     def __init__(self, spec: RunSpec, n_runs: int, max_agents: int = 128, view: float = 200.0):
         from neolane.engine.kernel import batch_of, new_state
 
-        if not Geometry.of(spec).plain:
-            raise ParamError("road: the environments run the paper's road (no on-ramp, "
-                             "closure or road.offramps)")
         n = check_count("num_envs", n_runs)
         self.max_agents = check_count("max_agents", max_agents)
         if not (isinstance(view, (int, float)) and 1.0 <= view <= 1e4):
             raise ParamError(f"view: must be a number of metres in [1, 1e4], got {view!r}")
         self.spec = spec
         self.view = float(view)
+        road = road_key(spec)
+        self.geo = None if road is None else road.compiled()
         run = pack_run(spec)
         run["use_bc"] = 1
         self.rp = np.repeat(run[None], n)
         self.cp = np.repeat(pack_weights(spec)[None], n, axis=0)
         n_arr = len(schedule(spec, 0))  # arrivals at k * headway: the same count per seed
         self.arrivals = arrival_arrays(n, n_arr)
-        self.arr_t, self.arr_lane, self.arr_cls, self.arr_route, self.arr_v0, _ = self.arrivals
+        self.arr_t, self.arr_lane, self.arr_cls, self.arr_route, self.arr_v0, self.arr_ramp = (
+            self.arrivals)
         self.seeds = np.zeros(n, np.int64)
-        self.state = batch_of(new_state(run[()], n_arr + 1, N_METRICS, None), n)
+        self.state = batch_of(new_state(run[()], n_arr + 1, N_METRICS, self.geo), n)
         self.override = np.full((n, n_arr + 1), OVERRIDE_FREE, np.int64)
         self.raw = np.zeros((n, N_METRICS))
         self.final = np.full((n, N_METRICS), np.nan)
-        self.obs = np.zeros((n, self.max_agents, N_FEATURES), np.float32)
+        self.obs = np.zeros((n, self.max_agents, len(features(spec))), np.float32)
         self.slots = np.full((n, self.max_agents), -1, np.int64)
         self.n_slots = np.zeros(n, np.int64)
         self.outcome = np.zeros((n, self.max_agents), np.int8)
@@ -91,8 +92,7 @@ class RunBatch:
             put_arrivals(self.arrivals, r, schedule(self.spec, int(seeds[r])))
             self.seeds[r] = int(seeds[r])
         self._call(stepping.reset_runs, self.rp, self.arr_cls, self.arr_route, self.arr_v0,
-                   self.seeds,
-                   self.raw, self.state, which, self.n_slots)
+                   self.arr_ramp, self.seeds, self.raw, self.state, which, self.n_slots)
         self.final[which] = np.nan
         self.done[which] = False
         self._advance(self._keep, which)
@@ -114,7 +114,7 @@ class RunBatch:
         self.acted[which] = self.slots[which]
         self._call(stepping.step_runs, self.rp, self.cp, self.arr_t, self.arr_lane, self.seeds,
                    self.raw, self.state, self.override, actions, which, self.view, self.obs,
-                   self.slots, self.n_slots, self.outcome, done)
+                   self.slots, self.n_slots, self.outcome, done, self.geo)
         ended = done & ~self.done
         if ended.any():
             self._call(stepping.finish_runs, self.rp, self.state, self.raw, ended, self.final)
@@ -131,7 +131,7 @@ class RunBatch:
         cw[:, CAV] = class_row(cav)
         actions = np.zeros((self.n_runs, self.max_agents), np.int64)
         self._call(stepping.model_actions, self.rp, cw, self.seeds, self.state, self.slots,
-                   self.n_slots, actions)
+                   self.n_slots, actions, self.geo)
         return actions
 
     def _call(self, compiled, *args):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from neolane.gym.observation import ACTIONS, N_FEATURES, bounds
+from neolane.gym.observation import ACTIONS, bounds
 from neolane.settings import RunSpec
 
 
@@ -23,7 +23,7 @@ def make_spec(scenario: str, incident: str | None, model: str, spec: RunSpec | N
 
 
 def row_space(spec: RunSpec, view: float):
-    """The Box of one CAV's observation row (observation.FEATURES)."""
+    """The Box of one CAV's observation row (observation.features(spec))."""
     from gymnasium import spaces
 
     low, high = bounds(spec, view)
@@ -31,12 +31,13 @@ def row_space(spec: RunSpec, view: float):
 
 
 def run_spaces(spec: RunSpec, view: float, max_agents: int):
-    """(observation, action) spaces of one run: Box [K, N_FEATURES] (empty rows zero),
+    """(observation, action) spaces of one run: Box [K, n_features] (empty rows zero),
     MultiDiscrete [K] of observation.ACTIONS."""
     from gymnasium import spaces
 
     low, high = bounds(spec, view)
-    low = np.minimum(np.broadcast_to(low, (max_agents, N_FEATURES)), 0.0).astype(np.float32)
-    high = np.broadcast_to(high, (max_agents, N_FEATURES)).astype(np.float32)
+    shape = (max_agents, len(low))
+    low = np.minimum(np.broadcast_to(low, shape), 0.0).astype(np.float32)
+    high = np.broadcast_to(high, shape).astype(np.float32)
     return (spaces.Box(low, high, dtype=np.float32),
             spaces.MultiDiscrete(np.full(max_agents, len(ACTIONS))))

@@ -1,9 +1,12 @@
 """LaneChangeEnv: one run of a scenario as a Gymnasium environment.
 
-One step is one engine step (sim.dt). Observation: Box [max_agents, N_FEATURES] float32,
-row k the k-th CAV on the road by arrival (observation.FEATURES; empty rows zero). Action:
-MultiDiscrete [max_agents] of observation.ACTIONS (keep / left / right; rows without a CAV
-or not ready are ignored). A requested change is made only when safe (info["outcome"]).
+One step is one engine step (sim.dt). Observation: Box [max_agents, n_features] float32,
+row k the k-th CAV on the road by arrival (observation.features(spec); empty rows zero).
+Action: MultiDiscrete [max_agents] of observation.ACTIONS (keep / left / right; rows
+without a CAV, not ready, or asking for a lane that does not exist at the CAV's position
+are ignored: observation.action_mask). A requested change is made only when safe
+(info["outcome"]). Any road: the paper's or a corridor road (on-ramps, off-ramps,
+closures).
 The episode is truncated when the run ends (its horizon, the incident's exit when the
 run stops there, or the drain); it never terminates.
 """

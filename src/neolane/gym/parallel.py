@@ -2,10 +2,11 @@
 CAV on the road.
 
 Agent "cav_<id>" (the vehicle id: arrival i is id i + 1) appears when the CAV enters,
-observes its row (observation.FEATURES) and acts with Discrete(3) (observation.ACTIONS);
-it is terminated at the step it leaves the road (its last observation is the one before),
-truncated at the run's end. Every agent receives the same (team) reward, the env's reward
-of the step; info[agent]: "outcome" (observation.NONE...), "id".
+observes its row (observation.features(spec)) and acts with Discrete(3)
+(observation.ACTIONS); it is terminated at the step it leaves the road (its last
+observation is the one before), truncated at the run's end. Every agent receives the same
+(team) reward, the env's reward of the step; info[agent]: "outcome" (observation.NONE...),
+"id".
 """
 
 from __future__ import annotations

@@ -6,6 +6,10 @@ A batch is the engine's resumable form (engine.kernel: State, run_steps) stacked
 CAV agents of a run are the CAVs on the road by increasing id (arrival order), the first
 K of them in the K observation rows (``slots``: their ids, -1 in empty rows); CAVs beyond
 K keep their class's model.
+
+On a corridor road every function takes the road's compiled geometry ``geo``
+(settings.geometry.Geometry.compiled(); None on the paper's road, which compiles without
+it), as engine.kernel's run_steps does, and the observations follow controller.lanes.
 """
 
 import math
@@ -14,16 +18,22 @@ import numpy as np
 from numba import njit, prange
 
 from neolane.codes import CAV, RAMP
+from neolane.controller import lanes, mobil, models
 from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, update_broadcast
-from neolane.controller.phase import OVERRIDE_FREE, POLICY_PATH, decisions, first_not_ahead
+from neolane.controller.phase import (
+    OVERRIDE_FREE, POLICY_PATH, all_weights, decide, first_not_ahead, no_hold, no_request,
+    paper_model, paper_weights, wish_hold,
+)
 from neolane.engine.kernel import (
     finish_run, has_ended, init_state, run_steps, state_at, step_index,
 )
 from neolane.gym.observation import (
     BC_VALID as F_BC_VALID, DIRECTIONS, EXECUTED, EXISTS, FOLLOW_GAP, FOLLOW_SPEED,
-    HEAD_DISTANCE, IGNORED, LANE, LEAD_GAP, LEAD_SPEED, NONE, PER_SIDE, POS, PRESENT,
-    RAMP_DISTANCE, READY, REFUSED, ROUTED, SIDE0, SPEED, TAIL_DISTANCE, V_AVG,
+    HEAD_DISTANCE, IGNORED, LANE, LEAD_GAP, LEAD_SPEED, MANDATORY_DIRECTION,
+    MANDATORY_DISTANCE, NONE, PER_SIDE, POS, PRESENT, RAMP_DISTANCE, READY, REFUSED, ROUTED,
+    SIDE0, SPEED, TAIL_DISTANCE, V_AVG,
 )
+
 
 @njit(cache=True)
 def _clip(value, lo, hi):
@@ -31,17 +41,18 @@ def _clip(value, lo, hi):
 
 
 @njit(cache=True)
-def observe(p, s, seed, view, obs, slots):
-    """The observation rows obs [K, N_FEATURES] and slots [K] of run State s at the start
+def observe(p, s, seed, view, obs, slots, geo):
+    """The observation rows obs [K, n_features] and slots [K] of run State s at the start
     of its next step (the broadcast brought to that step: update_broadcast is idempotent
-    within a step); returns the number of filled rows."""
-    nl = p.road_n_lanes
+    within a step) on the road of geo; returns the number of filled rows."""
+    nl = lanes.n_lanes(p, geo)
     L = p.idm_length
     step = step_index(s)
     t = step * p.sim_dt
     if p.use_bc and step >= 0:
-        update_broadcast(p, s.order, s.cnt, s.x, s.v, step, seed, s.bc, None)
+        update_broadcast(p, s.order, s.cnt, s.x, s.v, step, seed, s.bc, geo)
     x, v, order, cnt = s.x, s.v, s.order, s.cnt
+    back = x.shape[0] - 1
     ids = s.cands  # scratch between steps
     n = 0
     for ln in range(nl):
@@ -56,7 +67,8 @@ def observe(p, s, seed, view, obs, slots):
     slots[:] = -1
     vmax = 2.0 * p.idm_v0
     d = p.road_length
-    fail_pos = p.road_ramp_pos - p.road_fail_offset
+    fail_offset, x_safe = p.road_fail_offset, p.lc_x_safe
+    fail_pos = p.road_ramp_pos - fail_offset
     valid = s.bc[BC_VALID] != 0.0
     for r in range(m):
         i = ids[r]
@@ -64,17 +76,24 @@ def observe(p, s, seed, view, obs, slots):
         xi = x[i]
         ln = s.lane[i]
         routed = s.route[i] == RAMP
+        mc = lanes.context(geo, s.ramp, i, ln, xi, routed, fail_offset, x_safe)
         row = obs[r]
         row[PRESENT] = 1.0
         row[LANE] = ln
         row[SPEED] = _clip(v[i], 0.0, vmax)
         row[POS] = _clip(xi, 0.0, d)
-        ready = (s.controlled[i] != 0 and t >= s.next_lc[i] - 1e-9
-                 and not (routed and xi >= fail_pos))
+        ready = (s.controlled[i] != 0 and t >= s.next_lc[i] - 1e-9 and not (
+            routed and xi >= lanes.fail_position(geo, s.ramp, i, fail_pos, fail_offset)))
         row[READY] = 1.0 if ready else 0.0
         if routed:
             row[ROUTED] = 1.0
-            row[RAMP_DISTANCE] = _clip(p.road_ramp_pos - xi, -d, d)
+            ramp_pos = p.road_ramp_pos
+            if geo is not None:
+                ramp_pos = mc[lanes.RAMP_POS]
+            row[RAMP_DISTANCE] = _clip(ramp_pos - xi, -d, d)
+        if geo is not None:
+            row[MANDATORY_DISTANCE] = _clip(mc[lanes.SEEK_FAIL] - xi, 0.0, d)
+            row[MANDATORY_DIRECTION] = mc[lanes.SEEK_DIR]
         if valid:
             row[F_BC_VALID] = 1.0
             row[HEAD_DISTANCE] = _clip(s.bc[BC_HEAD] - xi, -d, d)
@@ -83,19 +102,24 @@ def observe(p, s, seed, view, obs, slots):
             tl = ln + side - 1
             if tl < 0 or tl >= nl:
                 continue
-            c = SIDE0 + side * len(PER_SIDE)
             pt = first_not_ahead(order, cnt, tl, x, xi)
             if tl == ln:
                 while order[ln, pt] != i:
                     pt += 1
                 fol = order[ln, pt + 1]
+                xl, vl = lanes.leader(mc, x[order[ln, pt - 1]], v[order[ln, pt - 1]], L)
+                fol = lanes.follower(mc, x[fol], fol, back)
+            elif lanes.exists(geo, tl, xi):
+                tc = lanes.target(geo, tl, xi, x_safe)
+                xl, vl = lanes.leader(tc, x[order[tl, pt - 1]], v[order[tl, pt - 1]], L)
+                fol = lanes.follower(tc, x[order[tl, pt]], order[tl, pt], back)
             else:
-                fol = order[tl, pt]
-            lead = order[tl, pt - 1]
+                continue
+            c = SIDE0 + side * len(PER_SIDE)
             row[c + EXISTS] = 1.0
-            if x[lead] < math.inf:
-                row[c + LEAD_GAP] = _clip(x[lead] - L - xi, -L, view)
-                row[c + LEAD_SPEED] = _clip(v[lead], 0.0, vmax)
+            if xl < math.inf:
+                row[c + LEAD_GAP] = _clip(xl - L - xi, -L, view)
+                row[c + LEAD_SPEED] = _clip(vl, 0.0, vmax)
             else:
                 row[c + LEAD_GAP] = view
                 row[c + LEAD_SPEED] = p.idm_v0
@@ -110,25 +134,26 @@ def observe(p, s, seed, view, obs, slots):
 
 
 @njit(cache=True, parallel=True)
-def reset_runs(rp, arr_cls, arr_route, arr_v0, seeds, out, b, which, n_slots):
+def reset_runs(rp, arr_cls, arr_route, arr_v0, arr_ramp, seeds, out, b, which, n_slots):
     """Runs r with which[r]: back to t = 0 before the insertion at t = 0 (init_state:
     step -1 comes next), accumulators zeroed, no agent."""
     for r in prange(seeds.shape[0]):
         if not which[r]:
             continue
         s = state_at(b, r)
-        init_state(rp[r], arr_cls[r], arr_route[r], arr_v0[r], None, seeds[r], None, s)
+        init_state(rp[r], arr_cls[r], arr_route[r], arr_v0[r], arr_ramp[r], seeds[r], None, s)
         out[r, :] = 0.0
         n_slots[r] = 0
 
 
 @njit(cache=True, parallel=True)
 def step_runs(rp, cp, arr_t, arr_lane, seeds, out, b, override, actions, which, view, obs,
-              slots, n_slots, outcome, done):
+              slots, n_slots, outcome, done, geo):
     """One step of every run r with which[r] (step -1 for a run just reset, which has no
     agent yet): the CAV in row k of the last observation requests actions[r, k]
-    (observation.ACTIONS); then the outcomes [r, k] (observation.NONE...), the new
-    observations, done[r] once the run has ended."""
+    (observation.ACTIONS); then the outcomes [r, k] (observation.NONE...: IGNORED when
+    it was not ready or its row showed no such lane), the new observations, done[r] once
+    the run has ended."""
     for r in prange(seeds.shape[0]):
         if not which[r]:
             continue
@@ -139,8 +164,7 @@ def step_runs(rp, cp, arr_t, arr_lane, seeds, out, b, override, actions, which, 
         counter = np.zeros(1, np.int64)
         done[r] = run_steps(rp[r], cp[r], arr_t[r], arr_lane[r], seeds[r], out[r], 0,
                             np.zeros((0, 8)), counter, np.zeros((0, 6)), counter,
-                            None, 1.0, None, s, 1, ov, None, POLICY_PATH)
-        nl = rp[r].road_n_lanes
+                            None, 1.0, None, s, 1, ov, geo, POLICY_PATH)
         for k in range(slots.shape[1]):
             outcome[r, k] = NONE
             if k >= n_slots[r]:
@@ -150,14 +174,14 @@ def step_runs(rp, cp, arr_t, arr_lane, seeds, out, b, override, actions, which, 
             ov[i] = OVERRIDE_FREE
             if d == 0:
                 continue
-            ln = int(obs[r, k, LANE])
-            if s.lane[i] != ln:
+            if s.lane[i] != int(obs[r, k, LANE]):
                 outcome[r, k] = EXECUTED
-            elif obs[r, k, READY] == 0.0 or ln + d < 0 or ln + d >= nl:
+            elif (obs[r, k, READY] == 0.0
+                  or obs[r, k, SIDE0 + (d + 1) * len(PER_SIDE) + EXISTS] == 0.0):
                 outcome[r, k] = IGNORED
             else:
                 outcome[r, k] = REFUSED
-        n_slots[r] = observe(rp[r], s, seeds[r], view, obs[r], slots[r])
+        n_slots[r] = observe(rp[r], s, seeds[r], view, obs[r], slots[r], geo)
 
 
 @njit(cache=True, parallel=True)
@@ -170,12 +194,29 @@ def finish_runs(rp, b, out, which, final):
             finish_run(rp[r], state_at(b, r), final[r])
 
 
+@njit(cache=True)
+def decisions(p, weights, s, t, cands, advice, wish, geo):
+    """The decisions alone of the run in State s at t on the road of geo (phase.decide:
+    s.want, cands; returns their number; advice and wish: scratch copies), with the model
+    dispatch of the lane-change phase, no requests: controller.phase.decisions with the
+    road's geometry and the vehicles' off-ramps."""
+    none = np.zeros(0, np.int64)
+    ramp = lanes.ramps(geo, s.ramp)
+    if paper_model(p, weights):
+        return decide(p, weights, s.order, s.cnt, s.x, s.v, s.v0, s.cls, s.route, s.next_lc,
+                      s.controlled, t, s.bc, s.want, cands, advice, wish, none, ramp, geo,
+                      mobil.local_incentive, paper_weights, no_hold, no_request, p.idm_delta)
+    return decide(p, weights, s.order, s.cnt, s.x, s.v, s.v0, s.cls, s.route, s.next_lc,
+                  s.controlled, t, s.bc, s.want, cands, advice, wish, none, ramp, geo,
+                  models.local_incentive, all_weights, wish_hold, no_request, p.idm_delta)
+
+
 @njit(cache=True, parallel=True)
-def model_actions(rp, cw, seeds, b, slots, n_slots, actions):
+def model_actions(rp, cw, seeds, b, slots, n_slots, actions, geo):
     """actions[r, k]: the action code the class model of per-class matrices cw[r] (its CAV
     row) decides for the CAV in row k of run r at its next step, on the engine's rule
-    (controller.phase.decisions, on a copy of the persistence memory: the step itself
-    updates that, and its accumulated gain must grow once per step)."""
+    (decisions, on a copy of the persistence memory: the step itself updates that, and
+    its accumulated gain must grow once per step)."""
     for r in prange(seeds.shape[0]):
         s = state_at(b, r)
         p = rp[r]
@@ -186,11 +227,10 @@ def model_actions(rp, cw, seeds, b, slots, n_slots, actions):
             continue
         t = step * p.sim_dt
         if p.use_bc:
-            update_broadcast(p, s.order, s.cnt, s.x, s.v, step, seeds[r], s.bc, None)
+            update_broadcast(p, s.order, s.cnt, s.x, s.v, step, seeds[r], s.bc, geo)
         advice = np.full(s.advice.shape[0], math.inf)
         cands = np.empty(s.cands.shape[0], np.int64)
-        n = decisions(p, cw[r], s.order, s.cnt, s.x, s.v, s.v0, s.cls, s.route, s.next_lc,
-                      s.controlled, t, s.bc, s.want, cands, advice, s.wish.copy())
+        n = decisions(p, cw[r], s, t, cands, advice, s.wish.copy(), geo)
         for k in range(n_slots[r]):
             d = s.want[slots[r, k]]
             actions[r, k] = 1 if d > 0 else (2 if d < 0 else 0)
