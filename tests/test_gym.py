@@ -319,8 +319,9 @@ def test_corridor_keep_actions_are_the_engine_without_cav_changes():
     """No CAV (penetration 0): the environment is the engine's run whatever it is asked;
     with CAVs that only keep their lane, none changes."""
     spec = scenarios.build("corridor", horizon=120.0)
-    assert hex_metrics(play(LaneChangeEnv(spec=spec), lambda obs: np.zeros(128, np.int64),
-                            seed=2)) == hex_metrics(engine.simulate([spec], [2])[0])
+    got = play(LaneChangeEnv(spec=spec), lambda obs: np.zeros(128, np.int64), seed=2)
+    assert {k: float(v).hex() for k, v in got.items()} == hex_metrics(
+        engine.simulate([spec], [2])[0])
     env = LaneChangeEnv("onramp", max_agents=400, penetration=0.5, horizon=120.0)
     m = play(env, lambda obs: np.zeros(400, np.int64), seed=2)
     assert m["lane_changes_cav"] == 0.0 and m["lane_changes_human"] > 0
