@@ -109,10 +109,12 @@ def main() -> None:
     vec = vector_env_rate(args.scenario, args.batch, args.steps, args.warmup)
     eng = engine_rate(args.scenario, min(args.batch, 32))
     hw = highway_rate(args.highway_steps) if args.highway_steps > 0 else None
-    result = {"scenario": args.scenario, "vector_env": vec, "engine_vehicle_steps_per_s": eng, "highway_v0": hw}
+    result = {"scenario": args.scenario, "vector_env": vec, "engine_vehicle_steps_per_s": eng,
+              "highway_v0": hw}
     print(json.dumps(result, indent=2))
-    print(f"vector env ({args.scenario}, batch {args.batch}): {vec['decisions_per_s']:.3g} CAV decisions/s "
-          f"({vec['ready_decisions_per_s']:.3g} ready), {vec['vehicle_steps_per_s']:.3g} "
+    print(f"vector env ({args.scenario}, batch {args.batch}): {vec['decisions_per_s']:.3g} "
+          f"CAV decisions/s ({vec['ready_decisions_per_s']:.3g} ready), "
+          f"{vec['vehicle_steps_per_s']:.3g} "
           f"vehicle-steps/s = {vec['vehicle_steps_per_s'] / eng:.2f} x the engine alone "
           f"({eng:.3g})")
     if hw:
