@@ -235,7 +235,7 @@ def test_the_papers_run_keys_are_unchanged():
     keys = []
     for preset in ("paper", "realistic"):
         keys += [r.key for r in paper.runs(n_runs=1, preset=preset)]
-        for study in studies.STUDIES:
+        for study in ("ablations", "sensitivity"):  # the studies older than the lists
             rows, _ = studies.runs(study, preset, 1)
             keys += [r.key for rs in rows for r in rs]
     assert (len(keys), hashlib.sha1("\n".join(keys).encode()).hexdigest()) == PAPER_KEYS
