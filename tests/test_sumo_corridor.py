@@ -1,15 +1,20 @@
 """SUMO on the corridor roads (issue 24): the networks of backends.sumo_network have the
 lanes the geometry says, and SUMO's own LC2013 run on them (validation.lc_yardstick's
 native run) keeps every vehicle on a lane that exists at its position, sends routed
-vehicles out at their own off-ramp and no vehicle into a closure."""
+vehicles out at their own off-ramp and no vehicle into a closure. The SUMO backend with
+our controller (neolane.backends.sumo, skipped without libsumo) does the same, conserves
+vehicles, never teleports one, counts the corridor metrics as the engine's rules say,
+repeats itself for a seed and agrees with the engine on speed."""
 
 import dataclasses
+import math
 import xml.etree.ElementTree as ET
 from collections import Counter
 
 import numpy as np
 import pytest
 
+from neolane import layout as L
 from neolane.settings.geometry import Closure, Geometry
 
 sumolib = pytest.importorskip("sumolib")
@@ -186,3 +191,168 @@ def test_the_yardstick_runs_sumo_on_a_corridor_road(tmp_path):
     text = out.read_text()
     assert "closure at 1200 m" in text and "SUMO LC2013" in text
     assert "Checks that failed" not in text
+
+
+# -- the SUMO backend with our controller (neolane.backends.sumo) on the corridor roads ----
+
+CONTROLLER_RUNS = {"onramp": 180.0, "lane-closure": 180.0, "corridor": 480.0}
+"""Horizons [s] of the recorded runs: the corridor's long enough for vehicles from x = 0
+to reach its second off-ramp (7500 m)."""
+
+
+def _controller_spec(scenario, horizon, **settings):
+    from neolane import scenarios
+
+    spec = scenarios.build(scenario, model="neo", penetration=0.2, **settings)
+    return spec.replace(idm=dataclasses.replace(spec.idm, accel_noise=0.0),
+                        sim=dataclasses.replace(spec.sim, horizon=horizon))
+
+
+@pytest.fixture(scope="module", params=list(CONTROLLER_RUNS))
+def controlled(request):
+    """A recorded run of the SUMO backend (our controller, the engine's insertion), NEO
+    CAVs at 20%, noise off."""
+    pytest.importorskip("libsumo")
+    from neolane.backends import sumo as sb
+
+    spec = _controller_spec(request.param, CONTROLLER_RUNS[request.param])
+    return request.param, spec, sb.run_one(spec, SEED, record=True)
+
+
+def _rows(run):
+    """The recorded rows as arrays: time [s], id, lane, x [m], v [m/s]."""
+    t, vid, lane, x, v = zip(*run["fcd"])
+    return (np.asarray(t), np.asarray(vid), np.asarray(lane), np.asarray(x), np.asarray(v))
+
+
+def test_controller_vehicles_on_lanes_that_exist(controlled):
+    """Every recorded (lane, x) of the SUMO backend lies in a stretch of its lane (closed
+    at its end, where a vehicle waits: docs/model.md, "Corridor roads"), every lane is
+    used, and every lane change is to a neighbouring lane that exists there."""
+    name, spec, run = controlled
+    geo = Geometry.of(spec)
+    t, vid, lane, x, v = _rows(run)
+    assert x.size > 1000
+    inside = np.zeros(x.size, bool)
+    for ln, a, b in geo.stretches:
+        inside |= (lane == ln) & (x >= a) & ((x <= b) | (b >= geo.length))
+    assert inside.all(), list(zip(lane[~inside][:5], x[~inside][:5]))
+    assert set(lane.tolist()) == set(range(geo.n_lanes))
+    log = run["controller"].lane_change_log
+    assert len(log) > 20
+    for _, _, a, b, xc in log:
+        assert abs(a - b) == 1 and geo.stretch(b, xc) is not None, (a, b, xc)
+
+
+def test_controller_vehicles_conserved_and_never_teleported(controlled):
+    """Entered = left at the road end + left at an off-ramp + on the road at the end;
+    released = entered + waiting; no vehicle jumps (at most v0 dt + 1 mm per step, at
+    most one lane per step), no overlap within a lane, no SUMO collision."""
+    name, spec, run = controlled
+    raw, ctl = run["metrics"], run["controller"]
+    ids = ctl.state[0]
+    on_road = int(np.sum(ids != 0))
+    per = lambda col: raw[col] + raw[L.N_PER_CLASS + col]  # noqa: E731
+    assert per(L.ENTERED) == per(L.EXITED_END) + len(ctl.exit_ramps) + on_road
+    assert raw[L.RELEASED] == per(L.ENTERED) + raw[L.WAITING]
+    assert len(ctl.exit_ramps) == per(L.EXITED_RAMP)
+    t, vid, lane, x, v = _rows(run)
+    order = np.lexsort((t, vid))
+    same = vid[order][1:] == vid[order][:-1]
+    dx = np.diff(x[order])[same]
+    assert np.all(dx >= -1e-9) and np.all(dx <= spec.idm.v0 * spec.sim.dt + 1e-3)
+    assert np.all(np.abs(np.diff(lane[order])[same]) <= 1)
+    key = np.lexsort((x, lane, t))
+    gap = np.diff(x[key]) - spec.idm.length
+    same_lane = (np.diff(t[key]) == 0) & (np.diff(lane[key]) == 0)
+    assert np.all(gap[same_lane] >= 0.0)
+    assert raw[L.GUARD] == 0
+
+
+def test_controller_entrances_and_corridor_counts(controlled):
+    """Each arrival enters at its own entrance (lane, position), on-ramp arrivals count
+    in onramp_entered, and the lane-end waits are those of the recorded states (the
+    rule of docs/model.md, counted once per vehicle and cause)."""
+    from neolane.layout import END_ZONE, SLOW_SPEED
+
+    name, spec, run = controlled
+    geo = Geometry.of(spec)
+    arr, raw = run["arrivals"], run["metrics"]
+    t, vid, lane, x, v = _rows(run)
+    first = {}
+    for k in np.lexsort((t,))[::-1]:
+        first[vid[k]] = (lane[k], x[k])
+    n_onramp = 0
+    for name_, *_ in run["inserted"]:
+        k = int(name_[1:]) - 1
+        ln, pos = geo.entrances[int(arr.lanes[k])]
+        if ln < geo.aux:
+            n_onramp += 1
+        lane0, x0 = first[name_]
+        assert lane0 == ln and 0.0 <= x0 - pos <= spec.idm.v0 * spec.sim.dt + 1e-6
+    per = lambda col: raw[col] + raw[L.N_PER_CLASS + col]  # noqa: E731
+    assert per(L.ONRAMP_ENTERED) == n_onramp and (n_onramp > 0) == bool(geo.onramps)
+    ends = np.array([geo.lane_end(int(a), float(b)) if geo.stretch(int(a), float(b))
+                     else math.inf for a, b in zip(lane, x)])
+    # a state at a lane's very end: the stretch that ends there (closed at its end)
+    for ln, a, b in geo.stretches:
+        ends[(lane == ln) & (x == b) & (b < geo.length)] = b
+    waits = (x >= ends - spec.idm.s0 - END_ZONE) & (v < SLOW_SPEED) & (t > 0)
+    waits &= np.array([r != "incident" for r in vid])
+    onramp = waits & (lane < geo.aux)
+    closure = waits & (lane >= geo.aux)
+    assert per(L.ONRAMP_STOPS) == len(set(vid[onramp].tolist()))
+    assert per(L.CLOSURE_STOPS) == len(set(vid[closure].tolist()))
+    inserted_now = {(n, tt) for n, tt, *_ in run["inserted"]}
+    n_wait = sum(1 for n, tt in zip(vid[waits], t[waits]) if (n, tt) not in inserted_now)
+    assert per(L.END_WAIT_TIME) == pytest.approx(n_wait * spec.sim.dt)
+
+
+def test_controller_routed_vehicles_leave_at_their_off_ramp(controlled):
+    """A vehicle seen on an off-ramp edge is a routed one of that off-ramp, that was in
+    the off-ramp's lane when it left; a failed one never takes an off-ramp; on the
+    corridor both off-ramps are used."""
+    name, spec, run = controlled
+    geo = Geometry.of(spec)
+    arr, ctl = run["arrivals"], run["controller"]
+    assert not set(ctl.exit_ramps) & set(ctl.failed_ids)
+    last = {}
+    for tt, n, ln, xx, _ in run["fcd"]:
+        last[n] = (ln, xx)
+    for n, ramp in ctl.exit_ramps.items():
+        k = int(n[1:]) - 1
+        assert arr.routes[k] == L.RAMP and arr.ramps[k] == ramp
+        pos, lane, _ = geo.offramps[ramp]
+        assert last[n][0] == lane and last[n][1] >= pos - spec.road.fail_offset
+    if name == "corridor":
+        assert set(ctl.exit_ramps.values()) == {0, 1}
+        assert sum(ctl.failed) + len(ctl.exit_ramps) > 0
+
+
+def test_controller_same_seed_same_result():
+    pytest.importorskip("libsumo")
+    from neolane.backends import sumo as sb
+
+    spec = _controller_spec("onramp", 90.0)
+    a, b = sb.run_sumo(spec, [SEED, SEED])
+    assert np.array_equal(a, b)
+
+
+def test_controller_speed_close_to_engine():
+    """Cross-validation in small (docs/validation.md, the corridor roads): lane-closure,
+    human-only, 240 s, noise off, 2 seeds: the mean average speeds agree within 3%."""
+    pytest.importorskip("libsumo")
+    from neolane import scenarios
+    from neolane.backends import sumo as sb
+    from neolane.engine import simulate
+    from neolane.metrics import run_metrics
+
+    spec = scenarios.build("lane-closure")
+    spec = spec.replace(idm=dataclasses.replace(spec.idm, accel_noise=0.0),
+                        sim=dataclasses.replace(spec.sim, horizon=240.0))
+    seeds = [1, 2]
+    n = spec.road.n_lanes
+    sumo = np.mean([run_metrics(r, n)["avg_speed_all"] for r in sb.run_sumo(spec, seeds)])
+    eng = np.mean([run_metrics(r, n)["avg_speed_all"]
+                   for r in simulate([spec] * len(seeds), seeds)])
+    assert abs(sumo - eng) / eng < 0.03, (sumo, eng)

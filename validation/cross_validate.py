@@ -1,17 +1,23 @@
 """Cross-validation of the neolane engine against Eclipse SUMO (neolane.backends.sumo).
 
-For each case (discretionary stopped / slow incident, mandatory scenario; inflows 800 and
-1400 veh/h/lane; human-only and NEO at 20% penetration) both backends run the same seeds
-with acceleration noise off (SUMO does not reproduce it). Printed per case and engine:
-average speed (all vehicles, CAVs), lane changes and off-ramp failure rate, each over the
-seeds with its 95% interval (``neolane.metrics.interval``, by the metric's kind: t for
-speeds, bootstrap for counts, pooled Wilson for the failure rate), and the relative
-difference SUMO vs engine. Also: reduced-speed insertions, waiting demand, the share of lane-change
+For each case (the paper's: discretionary stopped / slow incident, mandatory scenario,
+inflows 800 and 1400 veh/h/lane; the corridor roads, ``--cases onramp,lane-closure,corridor``,
+at their scenario's own demand; human-only and NEO at 20% penetration) both backends run
+the same seeds with acceleration noise off (SUMO does not reproduce it). Printed per case
+and engine: average speed (all vehicles, CAVs), lane changes, the off-ramp failure rate
+(roads with off-ramps) and on corridor roads the vehicles that waited at the end of an
+acceleration lane (``onramp_stops``) or at a closure (``closure_stops``) and the time
+waited at lane ends per vehicle entered (``end_wait_time``), each over the seeds with its
+95% interval (``neolane.metrics.interval``, by the metric's kind: t for speeds,
+bootstrap for counts, pooled Wilson for the failure rate), and the relative difference
+SUMO vs engine. Also: reduced-speed insertions, waiting demand, the share of lane-change
 requests SUMO refused and SUMO's collisions (vehicle-steps per run, the
 ``guard_activations`` column of the SUMO runs).
 
     python -m validation.cross_validate                 # 10 seeds, full horizon
     python -m validation.cross_validate --seeds 3 --horizon 300
+    python -m validation.cross_validate --cases onramp,lane-closure,corridor \
+        --insertion engine --seeds 3 --horizon 600       # the corridor roads
     python -m validation.cross_validate --insertion engine   # isolate insertion effects
     python -m validation.cross_validate --insertion engine --execution moveTo
                                           # lane changes at once, unchecked by SUMO
@@ -33,18 +39,36 @@ from neolane.settings import drivers
 from neolane.engine import simulate
 from neolane.metrics import interval, run_metrics
 from neolane.settings import RunSpec
+from neolane.settings.geometry import Geometry
 
 INFLOWS = (800.0, 1400.0)
+"""The paper's cases' inflows [veh/h/lane] (the corridor cases: their scenario's)."""
 CASES = (("disc-stopped", "discretionary", "stopped"), ("disc-slow", "discretionary", "slow"),
          ("mandatory", "mandatory", "slow"))
+CORRIDOR_CASES = (("onramp", "onramp", "none"), ("lane-closure", "lane-closure", "none"),
+                  ("corridor", "corridor", "none"))
 METRICS = (("avg_speed_all", "speed all [m/s]"), ("avg_speed_cav", "speed CAV [m/s]"),
-           ("lane_changes_all", "lane changes"), ("failure_rate_all", "failure rate"))
+           ("lane_changes_all", "lane changes"), ("failure_rate_all", "failure rate"),
+           ("onramp_stops_all", "on-ramp stops"), ("closure_stops_all", "closure stops"),
+           ("end_wait_time_all", "lane-end wait [s/veh]"))
 
 
-def case_spec(scenario: str, incident: str, inflow: float, neo: bool,
+def case_metrics(spec: RunSpec, neo: bool) -> list[tuple[str, str]]:
+    """The METRICS rows of a case: the CAV speed with CAVs, the failure rate with
+    off-ramps, the on-ramp stops with on-ramps, the closure stops with closures and the
+    lane-end wait on a corridor road."""
+    geo = Geometry.of(spec)
+    shown = {"avg_speed_all": True, "avg_speed_cav": neo, "lane_changes_all": True,
+             "failure_rate_all": bool(geo.offramps), "onramp_stops_all": bool(geo.onramps),
+             "closure_stops_all": bool(geo.closures), "end_wait_time_all": not geo.plain}
+    return [(key, label) for key, label in METRICS if shown[key]]
+
+
+def case_spec(scenario: str, incident: str, inflow: float | None, neo: bool,
               horizon: float | None) -> RunSpec:
-    """The scenario spec, noise off, NEO CAVs at 20% when ``neo``."""
-    spec = scenarios.build(scenario, incident, inflow=inflow)
+    """The scenario spec (inflow [veh/h/lane]; None: the scenario's), noise off, NEO CAVs
+    at 20% when ``neo``."""
+    spec = scenarios.build(scenario, incident, **({} if inflow is None else {"inflow": inflow}))
     spec = spec.replace(idm=dataclasses.replace(spec.idm, accel_noise=0.0))
     if neo:
         spec = spec.replace(cav=drivers.MODELS["neo"],
@@ -79,8 +103,13 @@ def main(argv=None) -> int:
     ap.add_argument("--horizon", type=float, default=None,
                     help="simulated time [s] (default: the scenario's 1200 s)")
     ap.add_argument("--cases", default=",".join(c[0] for c in CASES),
-                    help="comma-separated subset of " + ", ".join(c[0] for c in CASES))
-    ap.add_argument("--inflows", default=",".join(f"{i:g}" for i in INFLOWS))
+                    help="comma-separated subset of "
+                         + ", ".join(c[0] for c in CASES + CORRIDOR_CASES)
+                         + " (default: the paper's)")
+    ap.add_argument("--inflows", default=None,
+                    help="comma-separated inflows [veh/h/lane] (default: "
+                         + ",".join(f"{i:g}" for i in INFLOWS)
+                         + " for the paper's cases, the scenario's for the corridor roads)")
     ap.add_argument("--lc-assertive", type=float, default=sb.LC_ASSERTIVE,
                     help="lcAssertive of SUMO's vTypes (default: backends.sumo.LC_ASSERTIVE "
                          f"= {sb.LC_ASSERTIVE:g})")
@@ -92,8 +121,11 @@ def main(argv=None) -> int:
                          "or moveTo at once, before the move, as in the engine")
     args = ap.parse_args(argv)
     seeds = list(range(1, args.seeds + 1))
-    inflows = [float(x) for x in args.inflows.split(",")]
+    given = None if args.inflows is None else [float(x) for x in args.inflows.split(",")]
     wanted = set(args.cases.split(","))
+    known = {c[0] for c in CASES + CORRIDOR_CASES}
+    if not wanted <= known:
+        ap.error(f"--cases: unknown {', '.join(sorted(wanted - known))}")
     assertive = args.lc_assertive
     header = ("| case | inflow | CAVs | metric | engine | SUMO | SUMO vs engine |\n"
               "|---|---|---|---|---|---|---|")
@@ -101,9 +133,10 @@ def main(argv=None) -> int:
     extra = ["| case | inflow | CAVs | reduced insertions engine / SUMO | waiting engine / SUMO"
              " | SUMO refused requests | SUMO collisions |", "|---|---|---|---|---|---|---|"]
     t0 = time.time()
-    for name, scenario, incident in CASES:
+    for name, scenario, incident in CASES + CORRIDOR_CASES:
         if name not in wanted:
             continue
+        inflows = given or (list(INFLOWS) if (name, scenario, incident) in CASES else [None])
         for inflow in inflows:
             for neo in (False, True):
                 spec = case_spec(scenario, incident, inflow, neo, args.horizon)
@@ -118,23 +151,20 @@ def main(argv=None) -> int:
                     requested += ctl.requests
                     refused += ctl.requests - int(ctl.lane_changes.sum())
                 cav = "NEO 20%" if neo else "none"
-                for key, label in METRICS:
-                    if key == "failure_rate_all" and scenario != "mandatory":
-                        continue
-                    if key == "avg_speed_cav" and not neo:
-                        continue
+                q = spec.demand.inflow
+                for key, label in case_metrics(spec, neo):
                     ce = interval(key, {k: [m[k] for m in me] for k in me[0]})
                     cs = interval(key, {k: [m[k] for m in ms] for k in ms[0]})
-                    lines.append(f"| {name} | {inflow:g} | {cav} | {label} | {_fmt(ce)} | "
+                    lines.append(f"| {name} | {q:g} | {cav} | {label} | {_fmt(ce)} | "
                                  f"{_fmt(cs)} | {_rel(cs[0], ce[0])} |")
                 avg = lambda rows, k: float(np.mean([m[k] for m in rows]))  # noqa: E731
                 extra.append(
-                    f"| {name} | {inflow:g} | {cav} | {avg(me, 'reduced_insertions'):.1f} / "
+                    f"| {name} | {q:g} | {cav} | {avg(me, 'reduced_insertions'):.1f} / "
                     f"{avg(ms, 'reduced_insertions'):.1f} | {avg(me, 'waiting'):.1f} / "
                     f"{avg(ms, 'waiting'):.1f} | "
                     f"{100.0 * refused / max(requested, 1):.1f}% of {requested / len(seeds):.0f}"
                     f" per run | {avg(ms, 'guard_activations'):.1f} |")
-                print(f"# {name} {inflow:g} {cav}: done ({time.time() - t0:.0f} s)",
+                print(f"# {name} {q:g} {cav}: done ({time.time() - t0:.0f} s)",
                       file=sys.stderr, flush=True)
     print(f"seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}), horizon "
           f"{args.horizon if args.horizon else 'scenario default'}, noise off, "

@@ -19,6 +19,12 @@ requested with ``changeLane``; SUMO's own lane changing is off
 (:data:`LANE_CHANGE_MODE_NEO`). The broadcast is the engine's
 (``controller.broadcast.update_broadcast``) on the engine's lane layout. Acceleration noise is *not*
 reproduced (runs are noise-free; a warning is issued when ``idm.accel_noise > 0``).
+On a corridor road (settings.geometry: on-ramps, off-ramps, closures; the network of
+``backends.sumo_network``) SUMO's lanes and positions are mapped to the simulation's
+(lane 0 the acceleration lane where there are on-ramps), the decisions and the broadcast
+get the engine's compiled geometry, arrivals enter at their entrance, each routed
+vehicle leaves at its own off-ramp, and the lane-end waits are counted by the engine's
+rule (``adapter.end_waits``).
 See docs/validation.md for the measured differences with the engine.
 
 One module per job: ``adapter`` (decide_step, the compiled adapter), ``controller``

@@ -8,7 +8,7 @@ import numpy as np
 
 from neolane.accounting import add_failure, fails, lane_change
 from neolane.backends.sumo.access import edge_index, import_sumo
-from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step
+from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step, phase_path
 from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, empty_broadcast
 from neolane.controller.record import pack_run, pack_weights
 from neolane.layout import (
@@ -16,6 +16,7 @@ from neolane.layout import (
     N_PER_CLASS, RAMP,
 )
 from neolane.settings import ParamError, RunSpec
+from neolane.settings.geometry import Geometry
 
 LANE_CHANGE_MODE_NEO = 512
 """laneChangeMode of a vehicle whose lane changes our controller decides: bits 0-7 zero (no
@@ -36,27 +37,37 @@ class NeoController:
             libsumo.simulationStep()   # SUMO moves the vehicles and executes the requests
 
     spec: the RunSpec whose lane-change parameters (``spec.lc``), IDM table (``spec.idm``,
-    used inside the incentive), weights (``spec.human``, ``spec.cav``), road (``n_lanes``,
-    ``ramp_pos``, ``fail_offset``) and broadcast rules (``spec.detection``) are used.
-    main_edges: the main road as (edge id, x of its start [m]) in driving order (lane i of
-    one edge must continue into lane i of the next); default from the spec's road as built
-    by :func:`neolane.backends.sumo_network.build_network`. ramp_edge: the off-ramp edge
-    (None: no ramp). incident_id: the SUMO id of the incident vehicle (for the broadcast;
-    its lane changes are switched off). classify(vid) -> (cls, routed) or None: the class
-    (``codes.HUMAN`` / ``codes.CAV``) of a new vehicle and whether it heads for the off-ramp;
-    None leaves the vehicle to SUMO (it is still seen as a neighbour). The default:
-    vType id containing "cav" is a CAV, a route ending on ``ramp_edge`` is routed.
-    sumo: the libsumo or traci module (default libsumo). seed: seeds the broadcast noise.
-    execution: "changeLane" (default; SUMO executes the request in its lane-change phase,
-    after the move of the step, with its own gap check) or "moveTo" (the vehicle is moved
-    to the target lane at once, before SUMO's next move, as in the engine; no SUMO check:
-    for validation).
+    used inside the incentive), weights (``spec.human``, ``spec.cav``), road (its lanes,
+    on-ramps, off-ramps, closures and ``fail_offset``: settings.geometry.Geometry) and
+    broadcast rules (``spec.detection``) are used.
+    main_edges: the main road as (edge id, x of its start [m]) in driving order, SUMO's
+    lane i being the simulation's lane i on each (lane i of one edge must continue into
+    lane i of the next); default: the spec's road as built by
+    :func:`neolane.backends.sumo_network.build_network`, whose edges also say which
+    simulation lane SUMO's lane 0 is (``Layout.lane_offsets``: on a road with on-ramps
+    the acceleration lane is lane 0 and the main lanes 1..n_lanes). ramp_edge: the
+    off-ramp edge ("auto": the network's off-ramp edges, one per off-ramp of the
+    geometry; None: no ramp). incident_id: the SUMO id of the incident vehicle (for the
+    broadcast; its lane changes are switched off). classify(vid) -> (cls, routed) or (cls,
+    routed, ramp) or None: the class (``codes.HUMAN`` / ``codes.CAV``) of a new vehicle,
+    whether it is routed to an off-ramp and which (an index of Geometry.offramps, default
+    0); None leaves the vehicle to SUMO (it is still seen as a neighbour). The default:
+    vType id containing "cav" is a CAV, a route ending on an off-ramp edge is routed to
+    that one. sumo: the libsumo or traci module (default libsumo). seed: seeds the
+    broadcast noise. execution: "changeLane" (default; SUMO executes the request in its
+    lane-change phase, after the move of the step, with its own gap check) or "moveTo"
+    (the vehicle is moved to the target lane at once, before SUMO's next move, as in the
+    engine; no SUMO check: for validation).
 
-    Routed vehicles: a routed vehicle that is not in lane 0 at ramp_pos - fail_offset has
-    failed (``failed`` counts it) and, when its route ends on the off-ramp, is sent to the
-    end of the main road (``setRoute``); a routed vehicle in lane 0 there is committed
-    and, when its route does not already end on the off-ramp, sent to it (``setRoute``).
-    ``exited_ramp`` counts routed vehicles seen on the off-ramp edge. Counters
+    The decisions are the engine's on the same geometry (Geometry.compiled(): lane-end
+    obstacles, changes only into lanes that exist at x, each routed vehicle's own
+    off-ramp, the closure as the broadcast's blockage on a road without an incident
+    vehicle). Routed vehicles: a routed vehicle that is not in its off-ramp's lane q_k at
+    r_k - fail_offset has failed (``failed`` counts it) and, when its route ends on the
+    off-ramp, is sent to the end of the main road (``setRoute``); a routed vehicle in q_k
+    there is committed and, when its route does not already end on its off-ramp, sent to
+    it (``setRoute``). ``exited_ramp`` counts routed vehicles seen on their off-ramp's
+    edge (``exit_ramps``: the off-ramp index of every vehicle seen on one). Counters
     (``lane_changes``, ``failed``, ``exited_ramp``) are per class [HUMAN, CAV], read from
     ``metrics``, a row of layout.py columns holding those the controller observes
     (LANE_CHANGES, REVERSED, REVERSED_QUICK, EARLY_CHANGES, FAILURES, EXITED_RAMP; the
@@ -67,7 +78,7 @@ class NeoController:
     def __init__(self, spec: RunSpec, *, main_edges=None, ramp_edge: str | None = "auto",
                  incident_id: str | None = None, classify=None, sumo=None, seed: int = 0,
                  lane_change_mode: int = LANE_CHANGE_MODE_NEO, execution: str = "changeLane"):
-        from neolane import sumo_names
+        from neolane.backends.sumo_network import road_layout
 
         if execution not in ("changeLane", "moveTo"):
             raise ParamError(f"execution: must be 'changeLane' or 'moveTo', got {execution!r}")
@@ -86,18 +97,33 @@ class NeoController:
         c = self.sumo.constants  # libsumo's and traci's are the same numbers
         self._vars = (c.VAR_ROAD_ID, c.VAR_LANE_INDEX, c.VAR_LANEPOSITION, c.VAR_SPEED)
         self.spec = spec
-        self.edges = dict(main_edges if main_edges is not None else sumo_names.main_edges(spec))
+        self.geometry = Geometry.of(spec)
+        self.geo = None if self.geometry.plain else self.geometry.compiled()
+        lay = road_layout(spec)
+        # {edge id: (x of its start [m], the simulation's lane of SUMO's lane 0, its lanes)}
+        if main_edges is not None:
+            nl = self.geometry.n_lanes
+            self.edges = {e: (float(x0), 0, nl) for e, x0 in main_edges}
+        else:
+            self.edges = {e.id: (e.start, e.lane0, e.n_lanes) for e in lay.main}
+        self._edge_list = [(e, v[0]) for e, v in self.edges.items()]
         if ramp_edge == "auto":
-            ramp_edge = sumo_names.RAMP_EDGE if sumo_names.has_ramp_edge(spec) else None
-        self.ramp_edge = ramp_edge
+            self.ramp_edges = {edge: k for k, (edge, _, _) in enumerate(lay.offramps)}
+        else:
+            self.ramp_edges = {} if ramp_edge is None else {ramp_edge: 0}
+        # per off-ramp: (its position r_k [m], the lane q_k it is reached from)
+        self.offramps = [(pos, lane) for pos, lane, _ in self.geometry.offramps]
         self.incident_id = incident_id
         self.classify = classify or self._default_classify
         self.seed = int(seed)
         self.lane_change_mode = int(lane_change_mode)
         self.p = pack_run(spec)[()]
         self.weights = pack_weights(spec)
-        self.use_bc = spec.reads_broadcast and incident_id is not None
-        self.bc = empty_broadcast(spec.road.n_lanes)
+        self.path = phase_path(self.p, self.weights)
+        # the broadcast's blockage: the incident vehicle, or (kind none) the first closure
+        self.use_bc = spec.reads_broadcast and (incident_id is not None
+                                                or spec.incident.kind == "none")
+        self.bc = empty_broadcast(self.geometry.n_lanes)
         self.dt = float(spec.sim.dt)
         # per-vehicle state, indexed by an internal id (0: the incident vehicle)
         self.index: dict[str, int] = {}
@@ -105,6 +131,7 @@ class NeoController:
         self._cap = 64
         self.cls = np.full(self._cap, -1, np.int64)
         self.route = np.zeros(self._cap, np.int64)
+        self.ramp = np.zeros(self._cap, np.int64)  # a routed vehicle's off-ramp index
         self.next_lc = np.zeros(self._cap)
         self.wish = np.zeros((self._cap, WISH_WIDTH))
         self.controlled = np.zeros(self._cap, np.int64)
@@ -113,6 +140,7 @@ class NeoController:
         self.last_from = np.full(self._cap, -1, np.int64)  # the lane left with the last change
         self.last_lc = np.zeros(self._cap)  # the time of the last change [s]
         self.done = np.zeros(self._cap, np.bool_)  # left the main road (ramp) or arrived
+        self.waited = np.zeros(self._cap, np.int64)  # lane-end causes waited at (end_wait)
         if incident_id is not None:
             self.cls[0] = INCIDENT  # registered in index as 0 when it departs
         self.metrics = np.zeros(N_METRICS)
@@ -120,6 +148,7 @@ class NeoController:
         self.lane_change_log: list[tuple] = []  # (time, id, from, to, x)
         self.failed_ids: list[str] = []
         self.ramp_ids: list[str] = []
+        self.exit_ramps: dict[str, int] = {}
         self.state = None  # (ids, lanes, xs, vs) of the last observation
         self.departed: list[str] = []  # of the last observation (see observe)
         self.arrived: list[str] = []
@@ -138,7 +167,7 @@ class NeoController:
 
     @property
     def exited_ramp(self) -> np.ndarray:
-        """Routed vehicles seen on the off-ramp edge, per class [HUMAN, CAV]."""
+        """Routed vehicles seen on their off-ramp's edge, per class [HUMAN, CAV]."""
         return self._per_class(EXITED_RAMP)
 
     def _per_class(self, col: int) -> np.ndarray:
@@ -148,17 +177,16 @@ class NeoController:
     def _default_classify(self, vid: str):
         vtype = self.sumo.vehicle.getTypeID(vid)
         cls = CAV if "cav" in vtype.lower() else HUMAN
-        routed = (self.ramp_edge is not None
-                  and self.sumo.vehicle.getRoute(vid)[-1] == self.ramp_edge)
-        return cls, routed
+        ramp = self.ramp_edges.get(self.sumo.vehicle.getRoute(vid)[-1])
+        return cls, ramp is not None, 0 if ramp is None else ramp
 
     def _grow(self, need: int) -> None:
         if need < self._cap:
             return
         cap = max(need + 1, 2 * self._cap)
-        for name, fill in (("cls", -1), ("route", 0), ("next_lc", 0.0), ("controlled", 0),
-                           ("to_ramp", False), ("last_lane", -1), ("last_from", -1),
-                           ("last_lc", 0.0), ("done", False)):
+        for name, fill in (("cls", -1), ("route", 0), ("ramp", 0), ("next_lc", 0.0),
+                           ("controlled", 0), ("to_ramp", False), ("last_lane", -1),
+                           ("last_from", -1), ("last_lc", 0.0), ("done", False), ("waited", 0)):
             old = getattr(self, name)
             new = np.full(cap, fill, old.dtype)
             new[: self._cap] = old
@@ -169,10 +197,11 @@ class NeoController:
         self._cap = cap
 
     def add_vehicle(self, vid: str, cls: int | None = None, routed: bool = False,
-                    to_ramp: bool | None = None) -> int:
+                    to_ramp: bool | None = None, ramp: int = 0) -> int:
         """Register a vehicle (done automatically for departed vehicles): subscribe to its
         road, lane, position and speed; with ``cls`` (HUMAN / CAV) our controller decides
-        its lane changes (laneChangeMode ``lane_change_mode``), with None it is only seen."""
+        its lane changes (laneChangeMode ``lane_change_mode``), with None it is only seen.
+        ramp: a routed vehicle's off-ramp (an index of Geometry.offramps)."""
         s = self.sumo
         if vid in self.index:
             return self.index[vid]
@@ -192,9 +221,10 @@ class NeoController:
             self.cls[i] = int(cls)
             self.controlled[i] = 1
             self.route[i] = RAMP if routed else MAIN
+            self.ramp[i] = int(ramp) if routed else 0
             if to_ramp is None:
-                to_ramp = bool(routed and self.ramp_edge is not None
-                               and s.vehicle.getRoute(vid)[-1] == self.ramp_edge)
+                to_ramp = bool(routed and self.ramp_edges.get(s.vehicle.getRoute(vid)[-1])
+                               == self.ramp[i])
             self.to_ramp[i] = to_ramp
             s.vehicle.setLaneChangeMode(vid, self.lane_change_mode)
         return i
@@ -203,10 +233,11 @@ class NeoController:
     def observe(self, t: float | None = None):
         """Register departed vehicles, read the subscriptions, count executed lane changes,
         handle off-ramp failures; returns (ids, lanes, xs, vs) of the vehicles on the main
-        road (internal ids; x [m] along the road, v [m/s]), also kept as ``self.state``.
-        Also kept: ``departed``, the SUMO ids that departed in the last SUMO step, and
-        ``arrived``, those that arrived in it (left the simulation) while registered and
-        still on the main road (not gone by the off-ramp), the incident vehicle included."""
+        road (internal ids; the simulation's lanes, x [m] along the road, v [m/s]), also
+        kept as ``self.state``. Also kept: ``departed``, the SUMO ids that departed in the
+        last SUMO step, and ``arrived``, those that arrived in it (left the simulation)
+        while registered and still on the main road (not gone by an off-ramp), the
+        incident vehicle included."""
         s = self.sumo
         t = s.simulation.getTime() if t is None else float(t)
         self.departed = list(s.simulation.getDepartedIDList())
@@ -220,7 +251,8 @@ class NeoController:
             if kind is None:
                 self.add_vehicle(vid)
             else:
-                self.add_vehicle(vid, kind[0], bool(kind[1]))
+                self.add_vehicle(vid, kind[0], bool(kind[1]),
+                                 ramp=int(kind[2]) if len(kind) > 2 else 0)
                 self.next_lc[index[vid]] = t + self.spec.lc.insert_hold
         for vid in arrived:  # self.done: add_vehicle may have grown the arrays
             i = index.get(vid)
@@ -229,23 +261,25 @@ class NeoController:
         res = s.vehicle.getAllSubscriptionResults()
         c_road, c_lane, c_pos, c_speed = self._vars
         ids, lanes, xs, vs = [], [], [], []
-        index, edges, ramp = self.index, self.edges, self.ramp_edge
+        index, edges, ramps = self.index, self.edges, self.ramp_edges
         for vid, r in res.items():
             i = index.get(vid)
             if i is None or self.done[i]:
                 continue
             road = r.get(c_road)
-            off = edges.get(road)
-            if off is None:
-                if road == ramp and ramp is not None and i != 0:
+            on = edges.get(road)
+            if on is None:
+                k = ramps.get(road)
+                if k is not None and i != 0:
                     self.done[i] = True
+                    self.exit_ramps[vid] = k
                     if self.route[i] == RAMP and self.controlled[i]:
                         self.metrics[self.cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
                         self.ramp_ids.append(vid)
                 continue
             ids.append(i)
-            lanes.append(r[c_lane])
-            xs.append(off + r[c_pos])
+            lanes.append(on[1] + r[c_lane])
+            xs.append(on[0] + r[c_pos])
             vs.append(r[c_speed])
         self.state = (np.asarray(ids, np.int64), np.asarray(lanes, np.int64),
                       np.asarray(xs, np.float64), np.asarray(vs, np.float64))
@@ -253,11 +287,12 @@ class NeoController:
         return self.state
 
     def _bookkeeping(self, t: float) -> None:
-        """Executed lane changes (counted, cooldown started) and, with an off-ramp, failures
-        (not in lane 0 at ramp_pos - fail_offset) and commitment of routed vehicles."""
+        """Executed lane changes (counted, cooldown started) and, with off-ramps, failures
+        (not in the off-ramp's lane at its position - fail_offset) and commitment of
+        routed vehicles."""
         s = self.sumo
         ids, lanes, xs, _ = self.state
-        # lane i of one main edge continues as lane i of the next
+        # the simulation's lane i of one main edge continues as lane i of the next
         prev = self.last_lane[ids]
         for j in np.nonzero((prev >= 0) & (prev != lanes))[0]:
             i = ids[j]
@@ -269,37 +304,58 @@ class NeoController:
             self.lane_change_log.append((t, self.names[i], int(prev[j]), int(lanes[j]),
                                          float(xs[j])))
         self.last_lane[ids] = lanes
-        road = self.spec.road
-        if road.ramp_pos is None:
+        if not self.offramps:
             return
-        x_fail = road.ramp_pos - road.fail_offset
+        off_pos = np.array([pos for pos, _ in self.offramps])
+        x_fail = off_pos[self.ramp[ids]] - self.spec.road.fail_offset
         for j in np.nonzero((self.route[ids] == RAMP) & (xs >= x_fail))[0]:
             i = ids[j]
             if not self.controlled[i]:
                 continue
             vid = self.names[i]
-            if fails(self.route[i], lanes[j], xs[j], x_fail):
+            k = int(self.ramp[i])
+            if fails(self.route[i], lanes[j], xs[j], x_fail[j], self.offramps[k][1]):
                 self.route[i] = FAILED
                 add_failure(self.metrics, self.cls[i])
                 self.failed_ids.append(vid)
                 if self.to_ramp[i]:
                     s.vehicle.setRoute(vid, self._main_from(xs[j]))
                     self.to_ramp[i] = False
-            elif not self.to_ramp[i] and self.ramp_edge is not None:
+            elif not self.to_ramp[i] and self._ramp_edge(k) is not None:
                 # setRoute, not changeTarget: this close to the diverge SUMO reroutes from
                 # the next edge (it can no longer brake before it), whence the ramp is
                 # unreachable
-                s.vehicle.setRoute(vid, [self._main_from(xs[j])[0], self.ramp_edge])
+                s.vehicle.setRoute(vid, self._route_to(xs[j], k))
                 self.to_ramp[i] = True
+
+    def _ramp_edge(self, k: int) -> str | None:
+        """The edge of off-ramp k, None when the network has none."""
+        return next((e for e, j in self.ramp_edges.items() if j == k), None)
 
     def _main_from(self, x: float) -> list[str]:
         """The main-road edges from the one holding position x [m] to the road end."""
-        names = list(self.edges)
-        return names[edge_index(list(self.edges.items()), x):]
+        return [e for e, _ in self._edge_list[edge_index(self._edge_list, x):]]
+
+    def _route_to(self, x: float, k: int) -> list[str]:
+        """The main-road edges from the one holding x [m] to off-ramp k's diverge (those
+        starting before it), then its edge."""
+        pos = self.offramps[k][0]
+        return [e for e, x0 in self._edge_list[edge_index(self._edge_list, x):]
+                if x0 < pos] + [self._ramp_edge(k)]
+
+    def _sumo_lane(self, lane: int, x: float) -> tuple[str, float, int]:
+        """(edge id, x of its start [m], SUMO's lane index) of the simulation's lane
+        ``lane`` on the main edge holding x [m] (the index may lie outside the edge's
+        lanes where the lane does not exist there)."""
+        edge, x0 = self._edge_list[edge_index(self._edge_list, x)]
+        return edge, x0, lane - self.edges[edge][1]
 
     def decide(self, t: float | None = None) -> int:
         """Update the broadcast, decide on the last observed state (time t [s]) and send
-        the lane-change requests; returns how many were sent."""
+        the lane-change requests; returns how many were sent. A changeLane request is
+        executed after SUMO's move: its lane index is that of the edge the vehicle is
+        expected on then (at x + v dt), or of its edge now where the target lane does not
+        exist on that one."""
         s = self.sumo
         t = s.simulation.getTime() if t is None else float(t)
         step = int(round(t / self.dt))
@@ -310,20 +366,23 @@ class NeoController:
             self._out_target = np.zeros(2 * n + 16, np.int64)
         n_out = decide_step(self.p, self.weights, self.use_bc, ids, lanes, xs, vs, self.cls,
                             self.route, self.next_lc, t, step, self.seed, self.bc,
-                            self.controlled, self._out_id, self._out_target, self.wish)
-        if self.execution == "changeLane":
-            for c in range(n_out):
-                s.vehicle.changeLane(self.names[self._out_id[c]], int(self._out_target[c]),
-                                     self.dt)
-        else:  # "moveTo": at once, before SUMO's next move (as the engine; no SUMO check)
+                            self.controlled, self._out_id, self._out_target, self.wish,
+                            self.ramp, self.geo, self.path)
+        if n_out:
             pos = {int(i): j for j, i in enumerate(ids)}
-            edges = list(self.edges.items())
-            for c in range(n_out):
-                i = int(self._out_id[c])
-                x = float(xs[pos[i]])
-                edge, start = edges[edge_index(edges, x)]
-                s.vehicle.moveTo(self.names[i], f"{edge}_{int(self._out_target[c])}",
-                                 x - start)
+        for c in range(n_out):
+            i = int(self._out_id[c])
+            target = int(self._out_target[c])
+            j = pos[i]
+            x = float(xs[j])
+            if self.execution == "changeLane":
+                edge, _, idx = self._sumo_lane(target, x + float(vs[j]) * self.dt)
+                if not 0 <= idx < self.edges[edge][2]:
+                    idx = self._sumo_lane(target, x)[2]
+                s.vehicle.changeLane(self.names[i], idx, self.dt)
+            else:  # "moveTo": at once, before SUMO's next move (as the engine; no SUMO check)
+                edge, x0, idx = self._sumo_lane(target, x)
+                s.vehicle.moveTo(self.names[i], f"{edge}_{idx}", x - x0)
         self.requests += n_out
         return n_out
 
@@ -338,5 +397,3 @@ class NeoController:
         """The current broadcast: valid, x_h, x_t [m], v_avg per lane [m/s]."""
         return {"valid": bool(self.bc[BC_VALID]), "x_head": float(self.bc[BC_HEAD]),
                 "x_tail": float(self.bc[BC_TAIL]), "v_avg": self.bc[BC_SPEEDS:].tolist()}
-
-

@@ -5,20 +5,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step
+from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step, phase_path
 from neolane.controller.broadcast import empty_broadcast
 from neolane.controller.record import pack_run, pack_weights
 from neolane.settings import RunSpec
+from neolane.settings.geometry import Geometry
 
 
 def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next_change,
                         t: float, step: int = 0, seed: int = 0, broadcast=None,
-                        controlled=None):
+                        controlled=None, ramps=None):
     """One step's lane-change requests of neolane's controller on a state you give it
-    (no SUMO needed): ids (int, 0 = the incident vehicle), lanes, xs [m], vs [m/s] of the
-    vehicles on the road; classes/routes/next_change [s]: arrays indexed by id (codes
-    HUMAN / CAV / INCIDENT, MAIN / RAMP / FAILED). broadcast: a vector from
-    ``neolane.controller.broadcast.empty_broadcast`` updated in place (None: no broadcast).
+    (no SUMO needed): ids (int, 0 = the incident vehicle), lanes (the simulation's:
+    settings.geometry), xs [m], vs [m/s] of the vehicles on the road;
+    classes/routes/next_change [s] and ramps (a routed vehicle's off-ramp, an index of
+    Geometry.offramps; None: all 0): arrays indexed by id (codes HUMAN / CAV / INCIDENT,
+    MAIN / RAMP / FAILED). broadcast: a vector from
+    ``neolane.controller.broadcast.empty_broadcast`` (one entry per lane of the
+    geometry) updated in place (None: no broadcast).
     The wish memory (``controller.phase.wish_hold``) starts empty at each call: a change
     that must first be wanted for a while or accumulate a gain (the realistic preset's
     keep-right and speed-gain rules) is decided as at the first step of that wish
@@ -29,16 +33,20 @@ def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next
     n_ids = classes.shape[0]
     ctrl = (np.ones(n_ids, np.int64) if controlled is None
             else np.asarray(controlled, np.int64))
-    use_bc = broadcast is not None and spec.incident.kind != "none"
-    bc = broadcast if broadcast is not None else empty_broadcast(spec.road.n_lanes)
+    geometry = Geometry.of(spec)
+    geo = None if geometry.plain else geometry.compiled()
+    use_bc = broadcast is not None and (spec.incident.kind != "none"
+                                        or geometry.blockage is not None)
+    bc = broadcast if broadcast is not None else empty_broadcast(geometry.n_lanes)
+    ramp = (np.zeros(n_ids, np.int64) if ramps is None else np.asarray(ramps, np.int64))
     weights = pack_weights(spec)
+    p = pack_run(spec)[()]
     out_id = np.zeros(ids.shape[0] + 1, np.int64)
     out_t = np.zeros(ids.shape[0] + 1, np.int64)
-    n = decide_step(pack_run(spec)[()], weights, use_bc, ids, np.asarray(lanes, np.int64),
+    n = decide_step(p, weights, use_bc, ids, np.asarray(lanes, np.int64),
                     np.asarray(xs, np.float64), np.asarray(vs, np.float64), classes,
                     np.asarray(routes, np.int64), np.asarray(next_change, np.float64),
                     float(t), int(step), int(seed), bc, ctrl, out_id, out_t,
-                    np.zeros((n_ids, WISH_WIDTH)))
+                    np.zeros((n_ids, WISH_WIDTH)), ramp, geo,
+                    phase_path(p, weights))
     return [(int(out_id[k]), int(out_t[k])) for k in range(n)]
-
-

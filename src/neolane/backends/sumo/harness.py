@@ -1,5 +1,7 @@
 """The engine's runs inside SUMO: :func:`run_sumo` and :func:`run_one` (the same arrivals,
-the insertion, the vehicle types and the metric columns, by neolane.accounting's rules)."""
+the insertion at each entrance, the vehicle types and the metric columns, by
+neolane.accounting's rules), on the paper's road and on corridor roads
+(settings.geometry: on-ramps, off-ramps, closures)."""
 
 from __future__ import annotations
 
@@ -15,12 +17,14 @@ from neolane.accounting import (
     add_distance, entered, insert_head, n_due, release, run_columns, vehicle_steps,
 )
 from neolane.arrivals import schedule
-from neolane.backends.sumo.access import edge_index, import_sumo, sumo_binary
+from neolane.backends.sumo.access import import_sumo, sumo_binary
+from neolane.backends.sumo.adapter import end_waits
 from neolane.backends.sumo.controller import NeoController
 from neolane.layout import (
-    CAV, EXITED_END, GUARD, HUMAN, MAIN, N_METRICS, N_PER_CLASS, RAMP, SLOW_SPEED,
+    CAV, END_ZONE, EXITED_END, GUARD, HUMAN, MAIN, N_METRICS, N_PER_CLASS, RAMP, SLOW_SPEED,
 )
 from neolane.settings import ParamError, RunSpec
+from neolane.settings.geometry import Geometry
 
 INF = math.inf
 
@@ -48,13 +52,34 @@ def vtype_xml(spec: RunSpec, vid: str, max_speed: float, emergency_decel: float 
             f'sigma="0" laneChangeModel="LC2013" lcAssertive="{lc_assertive}"/>')
 
 
+THROUGH = "through"
+"""Route along the main road from x = 0 to its end (:func:`types_file`)."""
+
+
+def entrance_routes(spec: RunSpec) -> list[tuple[str, list[str]]]:
+    """(route id, edges) per entrance of the road (Geometry.entrances): :data:`THROUGH`
+    at x = 0, ``onramp1``, ``onramp2``, ... from each on-ramp's edge to the road end."""
+    from neolane.backends.sumo_network import road_layout
+
+    lay = road_layout(spec)
+    routes, k = [], 0
+    for _, pos in Geometry.of(spec).entrances:
+        if pos == 0.0:
+            routes.append((THROUGH, lay.route(0.0)))
+        else:
+            k += 1
+            routes.append((f"onramp{k}", lay.route(pos)))
+    return routes
+
+
 def types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Path:
     """``directory/types.rou.xml``: the vTypes "human" and "cav" (lcAssertive
     ``lc_assertive``; with idm.v0_spread > 0 their maxSpeed is the largest desired speed,
     v0 (1 + 2 v0_spread), so that a vehicle's speedFactor sets its own), "incident" when
-    the spec has one (slow: maxSpeed = its speed), and the route "through" along the main
-    road (:func:`vtype_xml`)."""
-    from neolane.sumo_names import main_edges
+    the spec has one (slow: maxSpeed = its speed), the route "through" along the main
+    road, one from each on-ramp (:func:`entrance_routes`) and, for an incident vehicle
+    downstream of the first edge, "incident" from its edge (:func:`vtype_xml`)."""
+    from neolane.backends.sumo_network import road_layout
 
     inc = spec.incident
     cap = spec.idm.v0_max
@@ -65,8 +90,12 @@ def types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Pat
         lines.append(vtype_xml(spec, "incident", inc.speed))
     elif inc.kind == "stopped":
         lines.append(vtype_xml(spec, "incident", spec.idm.v0))
-    edges = [e for e, _ in main_edges(spec)]
-    lines.append(f'    <route id="through" edges="{" ".join(edges)}"/>')
+    routes = dict(entrance_routes(spec))
+    routes[THROUGH] = road_layout(spec).route(0.0)
+    if inc.kind != "none" and incident_route(spec) != THROUGH:
+        routes[INCIDENT_ID] = road_layout(spec).route(inc.pos)
+    lines += [f'    <route id="{rid}" edges="{" ".join(edges)}"/>'
+              for rid, edges in routes.items()]
     lines.append("</routes>")
     path = directory / "types.rou.xml"
     path.write_text("\n".join(lines) + "\n")
@@ -76,16 +105,22 @@ def types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Pat
 def run_one(spec: RunSpec, seed: int, *, record: bool = False,
             lc_assertive: float = LC_ASSERTIVE, insertion: str = "engine",
             execution: str = "changeLane") -> dict:
-    """One run in SUMO. insertion: "sumo" (SUMO inserts each arrival at its time with
-    departPos 0, departSpeed "max") or "engine" (the engine's per-lane queues and
-    insertion-speed rule computed behind the lane's last vehicle extrapolated over the
-    step, the vehicle then added with that departSpeed). lc_assertive: SUMO's lcAssertive
+    """One run in SUMO. Each arrival enters at its entrance (Geometry.entrances: a main
+    lane at x = 0, or an on-ramp's acceleration lane at its start) on the route from
+    there to the road end (:func:`entrance_routes`; a routed vehicle is sent to its
+    off-ramp by :class:`NeoController`). insertion: "sumo" (SUMO inserts each arrival at
+    its time, departSpeed "max") or "engine" (the engine's per-entrance queues and
+    insertion-speed rule computed behind the entrance's leader extrapolated over the
+    step, :func:`_engine_insertion`, the vehicle then added with that departSpeed).
+    SUMO never teleports (``--time-to-teleport -1``): a vehicle at the end of its lane
+    waits there for a gap, as in the engine. lc_assertive: SUMO's lcAssertive
     of the vTypes (the controlled vehicles have laneChangeMode :data:`LANE_CHANGE_MODE_NEO`);
     execution: see :class:`NeoController`. SUMO runs with ``--collision.action warn``
     (collisions are only counted, in the ``GUARD`` column) and
     ``--collision.check-junctions true``.
     Returns {"metrics": raw row [N_METRICS], "controller": the NeoController,
-    "inserted": list of (id, time of the state it first appears in, lane, class, route),
+    "inserted": list of (id, time of the state it first appears in, lane (the
+    simulation's), class, route),
     "incident_positions": list of x [m] and "fcd": list of (t, id, lane, x, v) rows (both
     when ``record``), "arrivals": the schedule}."""
     from neolane.backends import sumo_network as net
@@ -119,7 +154,16 @@ def run_one(spec: RunSpec, seed: int, *, record: bool = False,
 
 
 INCIDENT_ID = "incident"
-"""SUMO id (and vType) of the incident vehicle in :func:`run_one`."""
+"""SUMO id (and vType, and route where it is not :data:`THROUGH`) of the incident vehicle
+in :func:`run_one`."""
+
+
+def incident_route(spec: RunSpec) -> str:
+    """The route id of the incident vehicle: :data:`THROUGH` when it starts on the first
+    main edge, else :data:`INCIDENT_ID` (from its edge)."""
+    from neolane.backends.sumo_network import road_layout
+
+    return THROUGH if road_layout(spec).edge_at(spec.incident.pos) == 0 else INCIDENT_ID
 
 
 def vehicle_id(k: int) -> str:
@@ -127,67 +171,92 @@ def vehicle_id(k: int) -> str:
     return f"v{k + 1}"
 
 
-def _engine_insertion(s, spec, p, arr, classes, queues, released, state, t_new) -> int:
+def _entrances(spec: RunSpec) -> list[tuple]:
+    """Per entrance (Geometry.entrances): (the simulation's lane, pos [m], the end of that
+    lane's stretch there [m] (+inf: to the road end), the SUMO route, edge id, SUMO's lane
+    index there, departPos [m], whether it is an on-ramp's)."""
+    from neolane.backends.sumo_network import road_layout
+
+    geo = Geometry.of(spec)
+    lay = road_layout(spec)
+    out = []
+    for (ln, pos), (route, _) in zip(geo.entrances, entrance_routes(spec)):
+        e = lay.main[lay.edge_at(pos)]
+        out.append((ln, pos, geo.lane_end(ln, pos), route, e.id, ln - e.lane0, pos - e.start,
+                    ln < geo.aux))
+    return out
+
+
+def _engine_insertion(s, spec, p, arr, classes, queues, released, state, t_new,
+                      entrances) -> int:
     """The engine's insertion rule done here (neolane.accounting: release, insert_head):
-    release the arrivals due by t_new into per-lane FIFO queues (queues: the queue, q_head
-    and q_tail arrays and the desired speeds by id) and add the head of each queue at x = 0
-    with the engine's insertion speed behind the lane's last vehicle, as observed before
-    SUMO's move, or keep it waiting. p: the run record (controller.record). Returns the new
-    released count."""
+    release the arrivals due by t_new into per-entrance FIFO queues (queues: the queue,
+    q_head and q_tail arrays and the desired speeds by id) and add the head of each
+    queue at its entrance (lane l, pos: :func:`_entrances`) with the engine's insertion
+    speed behind its leader, or keep it waiting. The leader is the nearest vehicle of l
+    at or ahead of pos, as observed before SUMO's move and extrapolated over the step at
+    constant speed (SUMO inserts after its move), when within the stretch holding pos,
+    else that stretch's end as a stopped obstacle (where it ends before the road end).
+    p: the run record (controller.record). Returns the new released count."""
     queue, q_head, q_tail, v0s = queues
     released = release(arr.times, arr.lanes, released, t_new, queue, q_tail)
     ids, lanes, xs, vs = state
-    for ln in range(spec.road.n_lanes):
-        gap, v_lead = INF, 0.0  # an empty lane: free road
-        m = lanes == ln
-        if m.any():
-            j = int(np.argmin(np.where(m, xs, np.inf)))
-            # SUMO inserts after its move: the last vehicle extrapolated at constant speed
-            gap = float(xs[j]) + float(vs[j]) * spec.sim.dt - spec.idm.length
-            v_lead = float(vs[j])
-        i, speed = insert_head(p, queue, q_head, q_tail, ln, gap, v_lead, v0s)
+    dt, length = spec.sim.dt, spec.idm.length
+    for e, (ln, pos, end, route, _, sumo_lane, depart_pos, _) in enumerate(entrances):
+        x_ahead, v_lead = INF, 0.0  # an empty lane: free road
+        ahead = (lanes == ln) & (xs + vs * dt >= pos)
+        if ahead.any():
+            j = int(np.argmin(np.where(ahead, xs, np.inf)))
+            x_ahead, v_lead = float(xs[j]) + float(vs[j]) * dt, float(vs[j])
+        if x_ahead > end:
+            x_ahead, v_lead = end + length, 0.0
+        i, speed = insert_head(p, queue, q_head, q_tail, e, x_ahead - length - pos, v_lead,
+                               v0s)
         if i < 0:
             continue
         vid = vehicle_id(i - 1)
-        s.vehicle.add(vid, "through", typeID="cav" if classes[vid][0] == CAV else "human",
-                      depart="now", departLane=str(ln), departPos="0",
+        s.vehicle.add(vid, route, typeID="cav" if classes[vid][0] == CAV else "human",
+                      depart="now", departLane=str(sumo_lane), departPos=repr(depart_pos),
                       departSpeed=repr(float(speed)))
     return released
 
 
 def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
            insertion: str = "sumo", execution: str = "changeLane") -> dict:
-    from neolane.sumo_names import main_edges
+    from neolane.backends.sumo_network import road_layout
 
     arr = schedule(spec, seed)
     inc = spec.incident
     dt = spec.sim.dt
+    entrances = _entrances(spec)
     if inc.kind != "none":
-        edges = main_edges(spec)
-        edge, start = edges[edge_index(edges, inc.pos)]
-        pos = inc.pos - start
+        lay = road_layout(spec)
+        e = lay.main[lay.edge_at(inc.pos)]
+        pos = inc.pos - e.start
         speed = 0.0 if inc.kind == "stopped" else inc.speed
-        s.vehicle.add(INCIDENT_ID, "through", typeID="incident", depart="0",
-                      departLane=str(inc.lane), departPos=repr(pos), departSpeed=repr(speed))
+        s.vehicle.add(INCIDENT_ID, incident_route(spec), typeID="incident", depart="0",
+                      departLane=str(inc.lane - e.lane0), departPos=repr(pos),
+                      departSpeed=repr(speed))
         if inc.kind == "stopped":
-            s.vehicle.setStop(INCIDENT_ID, edge, pos=pos, laneIndex=inc.lane,
+            s.vehicle.setStop(INCIDENT_ID, e.id, pos=pos, laneIndex=inc.lane - e.lane0,
                               duration=1e9, startPos=max(0.0, pos - 1.0))
     classes = {}
     for k in range(len(arr)):
         vid = vehicle_id(k)
         cls = int(arr.classes[k])
         routed = int(arr.routes[k]) == RAMP
-        classes[vid] = (cls, routed)
+        classes[vid] = (cls, routed, int(arr.ramps[k]), int(arr.lanes[k]))
         if insertion == "sumo":
-            s.vehicle.add(vid, "through", typeID="cav" if cls == CAV else "human",
-                          depart=repr(float(arr.times[k])), departLane=str(int(arr.lanes[k])),
-                          departPos="0", departSpeed="max")
-    nl = spec.road.n_lanes
-    queues = (np.zeros((nl, len(arr)), np.int64), np.zeros(nl, np.int64),
-              np.zeros(nl, np.int64), np.full(len(arr) + 1, spec.idm.v0))
+            _, _, _, route, _, sumo_lane, depart_pos, _ = entrances[int(arr.lanes[k])]
+            s.vehicle.add(vid, route, typeID="cav" if cls == CAV else "human",
+                          depart=repr(float(arr.times[k])), departLane=str(sumo_lane),
+                          departPos=repr(depart_pos), departSpeed="max")
+    ne = len(entrances)
+    queues = (np.zeros((ne, len(arr)), np.int64), np.zeros(ne, np.int64),
+              np.zeros(ne, np.int64), np.full(len(arr) + 1, spec.idm.v0))
     released = 0
     ctl = NeoController(spec, incident_id=INCIDENT_ID if inc.kind != "none" else None,
-                        classify=lambda vid: classes[vid], sumo=s, seed=seed,
+                        classify=lambda vid: classes[vid][:3], sumo=s, seed=seed,
                         execution=execution)
     out = ctl.metrics  # the controller counts its columns there, the harness the others
     inserted, incident_positions, fcd = [], [], []
@@ -212,14 +281,14 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
         if departed:
             new = np.array([ctl.index[v] for v in departed], np.int64)
             for vid, i in zip(departed, new):
-                cls, routed = classes[vid]
+                cls, routed, _, entrance = classes[vid]
                 j = pos.get(int(i))
                 entered(out, cls, RAMP if routed else MAIN, v0 if j is None else float(vs[j]),
-                        v0)
+                        v0, entrances[entrance][7])
                 inserted.append((vid, t, int(lanes[j]) if j is not None else -1, cls,
                                  RAMP if routed else MAIN))
         if k > 0:
-            _speed_sums(out, ctl, ids, vs, new)
+            _step_sums(out, ctl, ids, lanes, xs, vs, new)
         if record:
             for jj in range(ids.shape[0]):
                 fcd.append((t, ctl.names[ids[jj]], int(lanes[jj]), float(xs[jj]),
@@ -234,7 +303,7 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
         ctl.decide(t)
         if insertion == "engine":
             released = _engine_insertion(s, spec, ctl.p, arr, classes, queues, released,
-                                         ctl.state, t + dt)
+                                         ctl.state, t + dt, entrances)
         s.simulationStep()
     run_columns(out, t_end, n_due(arr.times, 0, t_end), incident_exited)
     out[GUARD] = collisions
@@ -242,10 +311,11 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
             "incident_positions": incident_positions, "fcd": fcd, "arrivals": arr}
 
 
-def _speed_sums(out, ctl, ids, vs, new) -> None:
-    """Speed sums of the step that just ended (accounting.vehicle_steps, add_distance: its
-    speeds times dt): every vehicle on the main road except the incident vehicle and the
-    vehicles inserted in that step (the incident vehicle, id 0, is never controlled)."""
+def _step_sums(out, ctl, ids, lanes, xs, vs, new) -> None:
+    """The sums of the step that just ended, over every vehicle on the main road except
+    the incident vehicle and the vehicles inserted in that step (the incident vehicle, id
+    0, is never controlled): speeds (accounting.vehicle_steps, add_distance: its speeds
+    times dt) and, on a corridor road, the lane-end waits (adapter.end_waits)."""
     cls = ctl.cls[ids]
     keep = ctl.controlled[ids] == 1
     if new.shape[0]:
@@ -256,6 +326,9 @@ def _speed_sums(out, ctl, ids, vs, new) -> None:
         vehicle_steps(out, c, float(m.sum()), speed_sum, float(np.sum(vs[m] < SLOW_SPEED)),
                       ctl.dt)
         add_distance(out, c, speed_sum * ctl.dt)
+    if ctl.geo is not None:
+        end_waits(out, ctl.geo, ids, lanes, xs, vs, ctl.cls, keep, ctl.waited,
+                  ctl.spec.idm.s0 + END_ZONE, ctl.dt)
 
 
 def run_sumo(spec: RunSpec, seeds: list[int], *, insertion: str = "engine",
