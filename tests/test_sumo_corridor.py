@@ -195,9 +195,12 @@ def test_the_yardstick_runs_sumo_on_a_corridor_road(tmp_path):
 
 # -- the SUMO backend with our controller (neolane.backends.sumo) on the corridor roads ----
 
-CONTROLLER_RUNS = {"onramp": 180.0, "lane-closure": 180.0, "corridor": 480.0}
-"""Horizons [s] of the recorded runs: the corridor's long enough for vehicles from x = 0
-to reach its second off-ramp (7500 m)."""
+CONTROLLER_RUNS = {"onramp": ("onramp", 180.0, {}), "lane-closure": ("lane-closure", 180.0, {}),
+                   "corridor": ("corridor", 480.0, {}),
+                   "onramp-dense": ("onramp", 180.0, {"inflow": 1900.0})}
+"""The recorded runs: scenario, horizon [s] (the corridor's long enough for vehicles from
+x = 0 to reach its second off-ramp, 7500 m), settings (onramp-dense: above the merge's
+capacity, so that on-ramp vehicles wait at the end of the acceleration lane)."""
 
 
 def _controller_spec(scenario, horizon, **settings):
@@ -215,7 +218,8 @@ def controlled(request):
     pytest.importorskip("libsumo")
     from neolane.backends import sumo as sb
 
-    spec = _controller_spec(request.param, CONTROLLER_RUNS[request.param])
+    scenario, horizon, settings = CONTROLLER_RUNS[request.param]
+    spec = _controller_spec(scenario, horizon, **settings)
     return request.param, spec, sb.run_one(spec, SEED, record=True)
 
 
@@ -306,6 +310,10 @@ def test_controller_entrances_and_corridor_counts(controlled):
     inserted_now = {(n, tt) for n, tt, *_ in run["inserted"]}
     n_wait = sum(1 for n, tt in zip(vid[waits], t[waits]) if (n, tt) not in inserted_now)
     assert per(L.END_WAIT_TIME) == pytest.approx(n_wait * spec.sim.dt)
+    if name == "onramp-dense":  # waiting at the lane end, at most at its end
+        assert per(L.ONRAMP_STOPS) > 0
+        end = geo.onramps[0].pos + geo.onramps[0].length
+        assert np.any((lane == 0) & (x == end) & (v == 0.0))
 
 
 def test_controller_routed_vehicles_leave_at_their_off_ramp(controlled):
@@ -356,3 +364,27 @@ def test_controller_speed_close_to_engine():
     eng = np.mean([run_metrics(r, n)["avg_speed_all"]
                    for r in simulate([spec] * len(seeds), seeds)])
     assert abs(sumo - eng) / eng < 0.03, (sumo, eng)
+
+
+def test_decide_lane_changes_on_a_corridor_road():
+    """The decision step on a state given by hand, with the onramp road's geometry: a
+    vehicle 40 m before the end of the acceleration lane (lane 0) with lane 1 free asks
+    for lane 1; one in lane 1 with free road stays (the acceleration lane's mandatory
+    headway keeps it out); at 500 m a routed corridor vehicle in lane 2 asks for lane 1
+    when its off-ramp is the one at 3000 m (reached from lane 1), not when it is the one
+    at 7500 m."""
+    from neolane import scenarios
+    from neolane.backends.sumo import decide_lane_changes
+    from neolane.codes import HUMAN, MAIN, RAMP
+
+    spec = scenarios.build("onramp")
+    out = decide_lane_changes(spec, [1, 2], [0, 1], [1010.0, 600.0], [15.0, 20.0],
+                              [0, HUMAN, HUMAN], [MAIN] * 3, [0.0] * 3, t=10.0)
+    assert out == [(1, 1)]
+    spec = scenarios.build("corridor")
+    out = decide_lane_changes(spec, [1], [2], [500.0], [20.0], [0, HUMAN], [MAIN, RAMP],
+                              [0.0] * 2, t=10.0, ramps=[0, 0])
+    assert out == [(1, 1)]
+    out = decide_lane_changes(spec, [1], [2], [500.0], [20.0], [0, HUMAN], [MAIN, RAMP],
+                              [0.0] * 2, t=10.0, ramps=[0, 1])  # its off-ramp: 7500 m
+    assert out == []

@@ -1,5 +1,5 @@
 """SUMO itself: libsumo (imported lazily, so that importing the backend needs only numpy
-and numba), the ``sumo`` binary, the main road's edges."""
+and numba) and the ``sumo`` binary."""
 
 from __future__ import annotations
 
@@ -28,13 +28,3 @@ def sumo_binary() -> str:
 
     return sumo_tool("sumo")
 
-
-def edge_index(edges, x: float) -> int:
-    """Index in ``edges`` (the main road as (edge id, x of its start [m]) in driving order)
-    of the edge holding position x [m]: the last one starting at or before x (the first
-    when none does)."""
-    k = 0
-    for n, (_, start) in enumerate(edges):
-        if x >= start:
-            k = n
-    return k

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from neolane.accounting import add_failure, fails, lane_change
-from neolane.backends.sumo.access import edge_index, import_sumo
+from neolane.backends.sumo.access import import_sumo
 from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step, phase_path
 from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, empty_broadcast
 from neolane.controller.record import pack_run, pack_weights
@@ -107,6 +107,7 @@ class NeoController:
         else:
             self.edges = {e.id: (e.start, e.lane0, e.n_lanes) for e in lay.main}
         self._edge_list = [(e, v[0]) for e, v in self.edges.items()]
+        self._edge_pos = {e: k for k, e in enumerate(self.edges)}
         if ramp_edge == "auto":
             self.ramp_edges = {edge: k for k, (edge, _, _) in enumerate(lay.offramps)}
         else:
@@ -150,6 +151,7 @@ class NeoController:
         self.ramp_ids: list[str] = []
         self.exit_ramps: dict[str, int] = {}
         self.state = None  # (ids, lanes, xs, vs) of the last observation
+        self.state_edges = np.zeros(0, np.int64)  # its vehicles' main edges (index in edges)
         self.departed: list[str] = []  # of the last observation (see observe)
         self.arrived: list[str] = []
         self._out_id = np.zeros(0, np.int64)
@@ -260,8 +262,8 @@ class NeoController:
                 self.done[i] = True
         res = s.vehicle.getAllSubscriptionResults()
         c_road, c_lane, c_pos, c_speed = self._vars
-        ids, lanes, xs, vs = [], [], [], []
-        index, edges, ramps = self.index, self.edges, self.ramp_edges
+        ids, lanes, xs, vs, on_edge = [], [], [], [], []
+        index, edges, ramps, edge_pos = self.index, self.edges, self.ramp_edges, self._edge_pos
         for vid, r in res.items():
             i = index.get(vid)
             if i is None or self.done[i]:
@@ -278,11 +280,13 @@ class NeoController:
                         self.ramp_ids.append(vid)
                 continue
             ids.append(i)
+            on_edge.append(edge_pos[road])
             lanes.append(on[1] + r[c_lane])
             xs.append(on[0] + r[c_pos])
             vs.append(r[c_speed])
         self.state = (np.asarray(ids, np.int64), np.asarray(lanes, np.int64),
                       np.asarray(xs, np.float64), np.asarray(vs, np.float64))
+        self.state_edges = np.asarray(on_edge, np.int64)
         self._bookkeeping(t)
         return self.state
 
@@ -319,43 +323,51 @@ class NeoController:
                 add_failure(self.metrics, self.cls[i])
                 self.failed_ids.append(vid)
                 if self.to_ramp[i]:
-                    s.vehicle.setRoute(vid, self._main_from(xs[j]))
+                    s.vehicle.setRoute(vid, self._main_from(self.state_edges[j]))
                     self.to_ramp[i] = False
             elif not self.to_ramp[i] and self._ramp_edge(k) is not None:
                 # setRoute, not changeTarget: this close to the diverge SUMO reroutes from
                 # the next edge (it can no longer brake before it), whence the ramp is
                 # unreachable
-                s.vehicle.setRoute(vid, self._route_to(xs[j], k))
+                s.vehicle.setRoute(vid, self._route_to(self.state_edges[j], k))
                 self.to_ramp[i] = True
 
     def _ramp_edge(self, k: int) -> str | None:
         """The edge of off-ramp k, None when the network has none."""
         return next((e for e, j in self.ramp_edges.items() if j == k), None)
 
-    def _main_from(self, x: float) -> list[str]:
-        """The main-road edges from the one holding position x [m] to the road end."""
-        return [e for e, _ in self._edge_list[edge_index(self._edge_list, x):]]
+    def _main_from(self, edge: int) -> list[str]:
+        """The main-road edges from the one of index ``edge`` to the road end."""
+        return [e for e, _ in self._edge_list[edge:]]
 
-    def _route_to(self, x: float, k: int) -> list[str]:
-        """The main-road edges from the one holding x [m] to off-ramp k's diverge (those
-        starting before it), then its edge."""
+    def _route_to(self, edge: int, k: int) -> list[str]:
+        """The main-road edges from the one of index ``edge`` to off-ramp k's diverge
+        (those starting before it), then its edge."""
         pos = self.offramps[k][0]
-        return [e for e, x0 in self._edge_list[edge_index(self._edge_list, x):]
-                if x0 < pos] + [self._ramp_edge(k)]
+        return [e for e, x0 in self._edge_list[edge:] if x0 < pos] + [self._ramp_edge(k)]
 
-    def _sumo_lane(self, lane: int, x: float) -> tuple[str, float, int]:
-        """(edge id, x of its start [m], SUMO's lane index) of the simulation's lane
-        ``lane`` on the main edge holding x [m] (the index may lie outside the edge's
-        lanes where the lane does not exist there)."""
-        edge, x0 = self._edge_list[edge_index(self._edge_list, x)]
-        return edge, x0, lane - self.edges[edge][1]
+    def _request_edge(self, edge: int, x_next: float) -> int:
+        """The main edge (index) a vehicle now on the edge of index ``edge`` is on after
+        SUMO's move, when it is then at x_next [m]: the next one when x_next is beyond
+        this one's end (a vehicle standing at an edge's very end stays on it)."""
+        nxt = edge + 1
+        if nxt < len(self._edge_list) and x_next > self._edge_list[nxt][1]:
+            return nxt
+        return edge
+
+    def _sumo_index(self, lane: int, edge: int) -> int:
+        """SUMO's lane index of the simulation's lane ``lane`` on the main edge of index
+        ``edge`` (-1 where that edge does not have it)."""
+        x0, lane0, n = self.edges[self._edge_list[edge][0]]
+        idx = lane - lane0
+        return idx if 0 <= idx < n else -1
 
     def decide(self, t: float | None = None) -> int:
         """Update the broadcast, decide on the last observed state (time t [s]) and send
         the lane-change requests; returns how many were sent. A changeLane request is
         executed after SUMO's move: its lane index is that of the edge the vehicle is
-        expected on then (at x + v dt), or of its edge now where the target lane does not
-        exist on that one."""
+        expected on then (at x + v dt; :meth:`_request_edge`), or of its edge now where
+        the target lane does not exist on that one."""
         s = self.sumo
         t = s.simulation.getTime() if t is None else float(t)
         step = int(round(t / self.dt))
@@ -375,14 +387,17 @@ class NeoController:
             target = int(self._out_target[c])
             j = pos[i]
             x = float(xs[j])
+            edge = int(self.state_edges[j])
             if self.execution == "changeLane":
-                edge, _, idx = self._sumo_lane(target, x + float(vs[j]) * self.dt)
-                if not 0 <= idx < self.edges[edge][2]:
-                    idx = self._sumo_lane(target, x)[2]
+                idx = self._sumo_index(target, self._request_edge(edge, x + float(vs[j])
+                                                                  * self.dt))
+                if idx < 0:
+                    idx = self._sumo_index(target, edge)
                 s.vehicle.changeLane(self.names[i], idx, self.dt)
             else:  # "moveTo": at once, before SUMO's next move (as the engine; no SUMO check)
-                edge, x0, idx = self._sumo_lane(target, x)
-                s.vehicle.moveTo(self.names[i], f"{edge}_{idx}", x - x0)
+                name, x0 = self._edge_list[edge]
+                s.vehicle.moveTo(self.names[i], f"{name}_{self._sumo_index(target, edge)}",
+                                 x - x0)
         self.requests += n_out
         return n_out
 
