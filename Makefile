@@ -58,7 +58,8 @@ BOUNDSCHECK_TESTS := tests/test_properties.py \
 	tests/test_sumo_decisions.py::test_blocked_vehicle_changes_away_from_a_stopped_incident \
 	tests/test_sumo_decisions.py::test_no_change_into_an_occupied_gap \
 	tests/test_sumo.py::test_run_sumo_shape_and_metrics \
-	tests/test_sumo.py::test_failures_for_routed_vehicles_that_cannot_reach_lane_0
+	tests/test_sumo.py::test_failures_for_routed_vehicles_that_cannot_reach_lane_0 \
+	"tests/test_reference_corridor.py::test_engine_equals_reference_on_corridor_roads[corridor-realistic-0.3]"
 
 test: $(VENV)/.installed-dev browser
 	$(BIN)/python -m pytest

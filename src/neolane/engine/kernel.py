@@ -450,9 +450,10 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                 continue
             ln = e
             pos = 0.0
-            pt = cnt[ln] + 1
             onramp = False
-            if geo is not None:
+            if geo is None:
+                pt = cnt[ln] + 1
+            else:  # e indexes the entrances, not the lanes
                 ln = geo[lanes.ENTR_LANE][e]
                 pos = geo[lanes.ENTR_POS][e]
                 pt = lanes.first_behind(order, cnt, ln, x, pos)
