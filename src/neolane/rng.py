@@ -9,7 +9,8 @@ SplitMix64 output for that key, mix(key + (k + 1) * GAMMA) (Steele, Lea, Flood 2
 turned into a standard normal by the ziggurat method (Marsaglia, Tsang 2000; 256 layers,
 layer and sign taken from bits independent of the uniform, Doornik 2005). About 99% of
 draws cost that one hash, a multiply and a comparison; the others (wedges, and the tail
-beyond R) draw more uniforms by hashing on, h -> mix(h + GAMMA).
+beyond R) draw more uniforms by hashing on, h -> mix(h + GAMMA). A uniform draw in
+[0, 1) (uniform) is the top 53 bits of that same first hash.
 """
 
 import math
@@ -21,6 +22,9 @@ STREAM_ACCEL = 1
 """Key stream of the acceleration noise: i = vehicle id, k = step index."""
 STREAM_DETECTION = 2
 """Key stream of the broadcast noise: i = quantity index, k = broadcast update index."""
+STREAM_V2X = 3
+"""Key stream of the V2X reception draws (controller.reception): i = vehicle id, k = 64 *
+update number + draw index."""
 
 _MASK = 0xFFFFFFFFFFFFFFFF
 _TWO_POW_M53 = 2.0 ** -53
@@ -84,6 +88,12 @@ def normal_at_py(key: int, k: int) -> float:
         if y < math.exp(-0.5 * x * x):
             return sign * x
         h = _mix_py((h + _GAMMA) & _MASK)
+
+
+def uniform_py(seed: int, stream: int, i: int, k: int) -> float:
+    """Uniform draw in [0, 1) for a key: the top 53 bits of draw k's hash (plain Python)."""
+    return (_mix_py((stream_key_py(seed, stream, i) + (k + 1) * _GAMMA) & _MASK) >> 11) \
+        * _TWO_POW_M53
 
 
 def normal_py(seed: int, stream: int, i: int, k: int) -> float:
@@ -165,3 +175,10 @@ def _draw_from(h):
 def normal(seed, stream, i, k):
     """Standard normal draw for a key (compiled; equal to :func:`normal_py`)."""
     return normal_at(stream_key(seed, stream, i), k)
+
+
+@njit(cache=True)
+def uniform(seed, stream, i, k):
+    """Uniform draw in [0, 1) for a key (compiled; equal to :func:`uniform_py`)."""
+    h = _mix(stream_key(seed, stream, i) + (np.uint64(k) + _ONE) * _U_GAMMA)
+    return np.float64(h >> _S11) * _TWO_POW_M53

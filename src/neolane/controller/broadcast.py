@@ -16,6 +16,10 @@ The rules (documented in docs/model.md):
 - Noise: N(0, sigma_x) on x_h and x_t, N(0, sigma_v) on each v_avg[l] (then clipped at 0),
   redrawn at every broadcast update from the counter-based stream, so a run is
   reproducible by seed.
+- A run with several blockages (incident vehicles, then closures: blockage_table), or with
+  a V2X reception other than ideal, has one row per blockage (broadcast_rows), which
+  controller.reception delivers to each reading vehicle; one blockage with ideal
+  reception keeps the single shared vector (update_broadcast).
 """
 
 import numpy as np
@@ -26,6 +30,13 @@ from neolane.rng import STREAM_DETECTION, normal
 
 BC_VALID, BC_HEAD, BC_TAIL, BC_SPEEDS = 0, 1, 2, 3
 """Layout of a broadcast vector: [valid, x_h, x_t, v_avg[0], ..., v_avg[n_lanes - 1]]."""
+BLK_KIND, BLK_ID, BLK_LANE, BLK_HEAD = range(4)
+"""Columns of a blockage table (blockage_table): kind, incident vehicle id, lane, head
+[m] (a closure's start)."""
+BLK_VEHICLE, BLK_CLOSURE = 0.0, 1.0
+"""Kinds of blockage: an incident vehicle, a closure."""
+NOISE_SHIFT = 32
+"""Sub-stream indices of blockage row b's noise are shifted by NOISE_SHIFT * b."""
 
 
 @njit(cache=True)
@@ -93,16 +104,18 @@ def queue_and_speeds(order, cnt, x, v, lane, k_first, x_head, veh_len, queue_spe
 
 
 @njit(cache=True)
-def add_noise(bc, sigma_x, sigma_v, seed, update):
-    """Add the detection noise of broadcast update number ``update`` to ``bc`` in place."""
+def add_noise(bc, sigma_x, sigma_v, seed, update, shift=0):
+    """Add the detection noise of broadcast update number ``update`` to ``bc`` in place;
+    shift: added to the sub-stream indices (NOISE_SHIFT * b for blockage row b)."""
     if bc[BC_VALID] == 0.0:
         return
     if sigma_x > 0.0:
-        bc[BC_HEAD] += sigma_x * normal(seed, STREAM_DETECTION, 0, update)
-        bc[BC_TAIL] += sigma_x * normal(seed, STREAM_DETECTION, 1, update)
+        bc[BC_HEAD] += sigma_x * normal(seed, STREAM_DETECTION, shift + 0, update)
+        bc[BC_TAIL] += sigma_x * normal(seed, STREAM_DETECTION, shift + 1, update)
     if sigma_v > 0.0:
         for lane in range(bc.shape[0] - BC_SPEEDS):
-            s = bc[BC_SPEEDS + lane] + sigma_v * normal(seed, STREAM_DETECTION, 2 + lane, update)
+            s = bc[BC_SPEEDS + lane] + sigma_v * normal(seed, STREAM_DETECTION,
+                                                        shift + 2 + lane, update)
             bc[BC_SPEEDS + lane] = max(0.0, s)
 
 
@@ -113,7 +126,7 @@ def update_broadcast(p, order, cnt, x, v, step, seed, bc, geo):
     unchanged in between. Invalid while id 0 is not on the road. p: the run record
     (controller.record); geo: the road geometry (controller.lanes; None: plain road), whose
     blockage is detected on a road without an incident vehicle."""
-    updates_every = max(1, int(round(p.detection_period / p.sim_dt)))
+    updates_every = update_interval(p)
     if step % updates_every == 0:
         if geo is not None and lanes.closure_blockage(p, geo):
             detect_blockage(order, cnt, x, v, int(geo[lanes.BLK][0]), geo[lanes.BLK][1],
@@ -124,6 +137,44 @@ def update_broadcast(p, order, cnt, x, v, step, seed, bc, geo):
                    p.detection_queue_speed, p.detection_queue_gap, p.detection_window,
                    p.idm_v0, bc)
         add_noise(bc, p.detection_sigma_x, p.detection_sigma_v, seed, step // updates_every)
+
+
+@njit(cache=True, inline="always")
+def update_interval(p):
+    """Steps between broadcast updates: round(detection.period / sim.dt), at least 1."""
+    return max(1, int(round(p.detection_period / p.sim_dt)))
+
+
+@njit(cache=True)
+def broadcast_rows(p, order, cnt, x, v, blk, seed, update, rows):
+    """Broadcast update number ``update`` of every blockage of the table ``blk``
+    (blockage_table) into ``rows`` [blockages, BC_SPEEDS + lanes]: row b the true
+    broadcast of blockage b (detect for an incident vehicle, invalid while it is off the
+    road; detect_blockage for a closure), then its noise with the sub-streams shifted by
+    NOISE_SHIFT * b (row 0: update_broadcast's). Arguments as in update_broadcast."""
+    for b in range(blk.shape[0]):
+        row = rows[b]
+        lane = int(blk[b, BLK_LANE])
+        if blk[b, BLK_KIND] == BLK_VEHICLE:
+            detect(order, cnt, x, v, int(blk[b, BLK_ID]), lane, p.idm_length,
+                   p.detection_queue_speed, p.detection_queue_gap, p.detection_window,
+                   p.idm_v0, row)
+        else:
+            detect_blockage(order, cnt, x, v, lane, blk[b, BLK_HEAD], p.idm_length,
+                            p.detection_queue_speed, p.detection_queue_gap,
+                            p.detection_window, p.idm_v0, row)
+        add_noise(row, p.detection_sigma_x, p.detection_sigma_v, seed, update, NOISE_SHIFT * b)
+
+
+def blockage_table(spec, n_arrivals: int) -> np.ndarray:
+    """The blockages of a run as rows (BLK_KIND, BLK_ID, BLK_LANE, BLK_HEAD): every
+    incident vehicle of spec.incident.all (BLK_VEHICLE; ids: the first 0, the k-th further
+    one n_arrivals + k), then every closure of spec.road.closures in its order
+    (BLK_CLOSURE; head: the closure's start [m])."""
+    rows = [(BLK_VEHICLE, 0 if k == 0 else n_arrivals + k, inc.lane, np.nan)
+            for k, inc in enumerate(spec.incident.all)]
+    rows += [(BLK_CLOSURE, -1, c.lane, c.start) for c in spec.road.closures]
+    return np.array(rows, np.float64).reshape(len(rows), 4)
 
 
 def empty_broadcast(n_lanes: int) -> np.ndarray:

@@ -34,7 +34,7 @@ import math
 from neolane.codes import CAV, HUMAN, INCIDENT, MOBIL, RAMP
 from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID
 from neolane.controller.incentive import W_LAMBDA_P, incentive
-from neolane.controller import lanes, mobil, models
+from neolane.controller import lanes, mobil, models, reception
 from neolane.controller.lanes import first_not_ahead
 from neolane.controller.merging import merge_advice, merging_road, seeking_road, yield_advice
 from neolane.controller.mobil import current_lane_terms
@@ -114,7 +114,7 @@ def front_to_back(ids, n, lane, x, scratch):
 @njit(cache=True)
 def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled,
                       t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                      override, ramp, geo):
+                      override, ramp, geo, rx=None):
     """Decide and apply this step's lane changes; returns how many were applied.
 
     p: the run record (controller.record); weights: the per-class matrix (WEIGHT_COLUMNS);
@@ -134,24 +134,26 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
     made only when safe by the same criterion and re-checked like every decision
     (neolane.gym). geo: the compiled road geometry (controller.lanes; None: the plain
     road), ramp (by id) each routed vehicle's off-ramp there (read only with geo).
+    rx: what each vehicle reads on the reception path (controller.reception.reading;
+    reception.read replaces bc and the incident lane per vehicle), None: bc for all.
     """
     path = run_path(p, weights, override.shape[0] > 0)
     if path == POLICY_PATH:
         return policy_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                             controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                            advice, wish, override, ramp, geo)
+                            advice, wish, override, ramp, geo, rx)
     if path == PAPER_PATH:
         return paper_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                            controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                           advice, wish, override, ramp, geo)
+                           advice, wish, override, ramp, geo, rx)
     return model_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                        controlled, t, bc, want, cands, out_id, out_from, out_reason, advice,
-                       wish, override, ramp, geo)
+                       wish, override, ramp, geo, rx)
 
 
 def lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                    controlled, t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                   override, ramp, geo):
+                   override, ramp, geo, rx):
     """lane_change_phase compiled for one path only (compiled code only): ``path`` a Path
     constant (PAPER_PATH, MODEL_PATH, POLICY_PATH; ANY_PATH: lane_change_phase itself,
     every path compiled and the run's chosen when it runs)."""
@@ -161,7 +163,7 @@ def lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, nex
 @overload(lane_change_on, inline="always", prefer_literal=True)
 def _lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                     controlled, t, bc, want, cands, out_id, out_from, out_reason, advice, wish,
-                    override, ramp, geo):
+                    override, ramp, geo, rx):
     if isinstance(path, types.Omitted):
         value = path.value
     elif isinstance(path, types.IntegerLiteral):
@@ -172,10 +174,11 @@ def _lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, ne
              ANY_PATH: lane_change_phase}[value]
 
     def impl(path, p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
-             bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp, geo):
+             bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp, geo,
+             rx):
         return phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled,
                      t, bc, want, cands, out_id, out_from, out_reason, advice, wish, override,
-                     ramp, geo)
+                     ramp, geo, rx)
     return impl
 
 
@@ -194,39 +197,41 @@ def run_path(p, weights, policy):
 
 @njit(cache=True)
 def paper_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
-                bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp, geo):
+                bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp, geo,
+                rx=None):
     """The paper's model: compiled with no model dispatch, no hold, the short weight tuple
     and IDM_DELTA, no requests (arguments: lane_change_phase)."""
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                             controlled, t, bc, want, cands, out_id, out_from, out_reason,
                             advice, wish, override, ramp, geo, mobil.local_incentive,
                             paper_weights,
-                            no_hold, no_request, IDM_DELTA)
+                            no_hold, no_request, IDM_DELTA, rx)
 
 
 @njit(cache=True)
 def model_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
-                bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp, geo):
+                bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp, geo,
+                rx=None):
     """Each class's model (models.local_incentive), the hold, every weight column and
     IDM_DELTA, no requests (arguments: lane_change_phase)."""
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                             controlled, t, bc, want, cands, out_id, out_from, out_reason,
                             advice, wish, override, ramp, geo, models.local_incentive,
                             all_weights,
-                            wish_hold, no_request, IDM_DELTA)
+                            wish_hold, no_request, IDM_DELTA, rx)
 
 
 @njit(cache=True)
 def policy_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                  bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp,
-                 geo):
+                 geo, rx=None):
     """A policy's requests (requested; none when override is empty), each class's model,
     the hold and the run's IDM exponent (with pow) (arguments: lane_change_phase)."""
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                             controlled, t, bc, want, cands, out_id, out_from, out_reason,
                             advice, wish, override, ramp, geo, models.local_incentive,
                             all_weights,
-                            wish_hold, requested, p.idm_delta)
+                            wish_hold, requested, p.idm_delta, rx)
 
 
 @njit(cache=True, inline="always")
@@ -331,19 +336,20 @@ def decisions(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled,
 @njit(cache=True, inline="always")
 def decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp,
-                     geo, local_incentive, class_weights, hold, request, delta):
+                     geo, local_incentive, class_weights, hold, request, delta, rx=None):
     """The phase with given model, weight-tuple, hold and request functions (compiled for
     each combination it is called with; class_weights: paper_weights or all_weights) and
     IDM exponent delta (the run's; lane_change_phase passes the constant IDM_DELTA where
     it is that, so that the compiled IDM evaluations need no pow)."""
     n_cand = decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc,
                     want, cands, advice, wish, override, ramp, geo, local_incentive,
-                    class_weights, hold, request, delta)
+                    class_weights, hold, request, delta, rx)
     if n_cand == 0:
         return 0
     front_to_back(cands, n_cand, lane, x, out_id)
     return apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand,
-                 out_id, out_from, out_reason, ramp, geo, local_incentive, class_weights, delta)
+                 out_id, out_from, out_reason, ramp, geo, local_incentive, class_weights, delta,
+                 rx)
 
 
 @njit(cache=True, inline="always")
@@ -374,7 +380,7 @@ def _context(p, bc, delta, geo):
 @njit(cache=True, inline="always")
 def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t, bc, want, cands,
            advice, wish, override, ramp, geo, local_incentive, class_weights, hold, request,
-           delta):
+           delta, rx=None):
     """Every eligible vehicle's decision on the state at t: want[i] = -1 / +1 for the
     better direction whose safe incentive exceeds the threshold; the deciding ids go to
     cands lane by lane, front to back. Returns their number. A routed vehicle in its merge
@@ -386,7 +392,9 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
     decision, persistence and dwell aside (lane_change_phase), or OVERRIDE_FREE.
     On a corridor road (geo, controller.lanes) neighbours count within their stretches, a
     change goes only into a lane that exists at x, the mandatory terms and the gap seeking
-    follow each vehicle's context (lanes.context) and strategic is corridor_strategic."""
+    follow each vehicle's context (lanes.context) and strategic is corridor_strategic.
+    rx (reception.reading; None: the shared bc): each vehicle's own broadcast row and
+    incident lane (reception.read)."""
     nl = lanes.n_lanes(p, geo)
     L = p.idm_length
     idm, road, head, threshold, fail_pos = _context(p, bc, delta, geo)
@@ -418,6 +426,9 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
             if routed and xi >= lanes.fail_position(geo, ramp, i, fail_pos, fail_offset):
                 continue
             vi = v[i]
+            bci, head_i, road_v = bc, head, road
+            if rx is not None:  # the vehicle's own row (controller.reception)
+                bci, head_i, road_v = reception.read(rx, i, xi, road)
             idm_i = (v0[i], T, a, b, delta, s0)  # with the ego's desired speed
             w = class_weights(weights, cls[i])
             lead = order[ln, k - 1]
@@ -428,10 +439,10 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
             a_c, d_old = current_lane_terms(xi, vi, xl, vl, x[fol], v[fol], L, v0[i], v0[fol], T,
                                             a, b, delta, s0, w[W_LAMBDA_P] != 0.0)
             if geo is None:
-                in_zone, road_i = merging_road(road, routed, ln, xi, fail_pos, merge_distance,
+                in_zone, road_i = merging_road(road_v, routed, ln, xi, fail_pos, merge_distance,
                                                b_safe_urgent)
             else:
-                in_zone, road_i = seeking_road(road, mc[lanes.SEEK_DIR], xi,
+                in_zone, road_i = seeking_road(road_v, mc[lanes.SEEK_DIR], xi,
                                                mc[lanes.SEEK_FAIL], merge_distance,
                                                b_safe_urgent)
             best = threshold
@@ -442,12 +453,12 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
             # (as a loop over (-1, 1) it compiled 9-12% slower: docs/performance.md, 0g)
             if ln > 0 and lanes.exists(geo, ln - 1, xi):
                 best, best_dir, req_safe = toward(-1, pr, best, best_dir, req, req_safe, order,
-                                                  x, v, v0, bc, head, xi, vi, ln, a_c, d_old,
+                                                  x, v, v0, bci, head_i, xi, vi, ln, a_c, d_old,
                                                   vl, routed, w, road_i, idm_i,
                                                   local_incentive, geo, mc, back, x_safe)
             if ln < nl - 1 and lanes.exists(geo, ln + 1, xi):
                 best, best_dir, req_safe = toward(1, pl, best, best_dir, req, req_safe, order,
-                                                  x, v, v0, bc, head, xi, vi, ln, a_c, d_old,
+                                                  x, v, v0, bci, head_i, xi, vi, ln, a_c, d_old,
                                                   vl, routed, w, road_i, idm_i,
                                                   local_incentive, geo, mc, back, x_safe)
             # strategic (LC2013): towards the ramp, or away from a stopped leader close ahead
@@ -544,15 +555,15 @@ def toward(d, pt, best, best_dir, req, req_safe, order, x, v, v0, bc, head, xi, 
 
 @njit(cache=True, inline="always")
 def apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand, out_id,
-          out_from, out_reason, ramp, geo, local_incentive, class_weights, delta):
+          out_from, out_reason, ramp, geo, local_incentive, class_weights, delta, rx=None):
     """Apply the decisions cands[:n_cand] (sorted front to back) one by one, each
     re-checked for safety against the lanes as already changed (on a corridor road with
-    the neighbours, mandatory terms and urgency of decide); returns how many were applied
-    (written to out_id, out_from, out_reason)."""
+    the neighbours, mandatory terms and urgency of decide; with rx each vehicle's own
+    broadcast, as in decide); returns how many were applied (written to out_id, out_from,
+    out_reason)."""
     L = p.idm_length
     idm, road, head, _, fail_pos = _context(p, bc, delta, geo)
     _, T, a, b, delta, s0 = idm
-    valid, x_head, x_tail, v_inc, v_adj = head
     fail_offset, x_safe = p.road_fail_offset, p.lc_x_safe
     back = x.shape[0] - 1
     n_out = 0
@@ -580,12 +591,16 @@ def apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n
         fol2 = lanes.follower(tc, x[fol2], fol2, back)
         a_c, d_old = current_lane_terms(xi, v[i], xl, vl, x[fol], v[fol], L, v0[i], v0[fol], T,
                                         a, b, delta, s0, w[W_LAMBDA_P] != 0.0)
-        bcs = (valid, x_head, x_tail, bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl], v_inc, v_adj)
+        bci, head_i, road_v = bc, head, road
+        if rx is not None:  # the vehicle's own row (controller.reception)
+            bci, head_i, road_v = reception.read(rx, i, xi, road)
+        valid, x_head, x_tail, v_inc, v_adj = head_i
+        bcs = (valid, x_head, x_tail, bci[BC_SPEEDS + ln], bci[BC_SPEEDS + tl], v_inc, v_adj)
         if geo is None:
-            _, road_i = merging_road(road, routed, ln, xi, fail_pos, p.lc_merge_distance,
+            _, road_i = merging_road(road_v, routed, ln, xi, fail_pos, p.lc_merge_distance,
                                      p.lc_b_safe_urgent)
         else:
-            _, road_i = seeking_road(road, mc[lanes.SEEK_DIR], xi, mc[lanes.SEEK_FAIL],
+            _, road_i = seeking_road(road_v, mc[lanes.SEEK_DIR], xi, mc[lanes.SEEK_FAIL],
                                      p.lc_merge_distance, p.lc_b_safe_urgent)
         # the safety re-check, and the reason on the lanes as they are now
         _, safe, reason = incentive(xi, v[i], ln, tl, a_c, d_old, vl, xl2, vl2, x[fol2],

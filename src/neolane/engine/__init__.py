@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from neolane.arrivals import Arrivals, schedule
+from neolane.codes import INCIDENT_KINDS
 from neolane.controller.record import pack_run, pack_weights
 from neolane.engine.notice import ENGINE_SECONDS, before_call
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, N_METRICS
@@ -47,23 +48,28 @@ def simulate(specs: list[RunSpec], seeds: list[int], progress: bool = False) -> 
 
 
 def _simulate_batch(specs: list[RunSpec], seeds: list[int]) -> np.ndarray:
-    from neolane.controller.phase import Path, run_path
-
     if len(specs) != len(seeds):
         raise ValueError("simulate: specs and seeds must have the same length")
     out = np.zeros((len(specs), N_METRICS))
-    runs = []
-    for r, (spec, seed) in enumerate(zip(specs, seeds)):
-        p, w, a = pack_run(spec)[()], pack_weights(spec), schedule(spec, seed)
-        road = road_key(spec)
-        n = np.zeros(1, np.int64)  # no recording (rec_every 0), in the signature of a
-        # recorded run without detectors: one compilation for both
-        runs.append((p, w, a.times, a.lanes, a.classes, a.routes, a.desired_speeds, a.ramps,
-                     np.int64(seed), out[r], 0, np.zeros((0, len(FCD_COLUMNS))), n,
-                     np.zeros((0, len(LC_COLUMNS))), n, None, 1.0, None,
-                     None if road is None else road.compiled(), Path(run_path(p, w, False))))
-    _run_all(runs)
+    _run_all([kernel_args(spec, seed, out[r]) for r, (spec, seed) in enumerate(zip(specs, seeds))])
     return out
+
+
+def kernel_args(spec: RunSpec, seed: int, out: np.ndarray, force: bool = False) -> tuple:
+    """The arguments of the compiled simulate_run for one run of ``spec`` with ``seed``
+    accumulating into ``out`` (N_METRICS), unrecorded (``force``:
+    incidents_and_reception's)."""
+    from neolane.controller.phase import Path, run_path
+
+    p, w, a = run_record(spec), pack_weights(spec), schedule(spec, seed)
+    road = road_key(spec)
+    n = np.zeros(1, np.int64)  # no recording (rec_every 0), in the signature of a
+    # recorded run without detectors: one compilation for both
+    return ((p, w, a.times, a.lanes, a.classes, a.routes, a.desired_speeds, a.ramps,
+             np.int64(seed), out, 0, np.zeros((0, len(FCD_COLUMNS))), n,
+             np.zeros((0, len(LC_COLUMNS))), n, None, 1.0, None,
+             None if road is None else road.compiled(), Path(run_path(p, w, False)))
+            + incidents_and_reception(spec, len(a), force))
 
 
 def _run_all(runs: list[tuple]) -> None:
@@ -87,6 +93,30 @@ def _run_all(runs: list[tuple]) -> None:
             done.result()
     finally:
         pool.shutdown(cancel_futures=True)
+
+
+def run_record(spec: RunSpec):
+    """The run record the kernel reads (controller.record.pack_run), its incident fields
+    those of the first incident vehicle (spec.incident.all; kind none: a run with none)."""
+    p = pack_run(spec)[()]
+    incs = spec.incident.all
+    if spec.incident.kind == "none" and incs:
+        first = incs[0]
+        p["incident_kind"] = INCIDENT_KINDS.index(first.kind)
+        p["incident_lane"] = first.lane
+        p["incident_pos"] = first.pos
+        p["incident_speed"] = first.speed
+    return p
+
+
+def incidents_and_reception(spec: RunSpec, n_arrivals: int, force: bool = False) -> tuple:
+    """The kernel's last two arguments for a run with n_arrivals arrivals: the incident
+    table (engine.incidents) and the reception path (controller.reception), each None
+    where not needed (``force``: both whenever there is an incident, resp. a blockage)."""
+    from neolane.controller import reception
+    from neolane.engine.incidents import incident_table
+
+    return incident_table(spec, force), reception.pack(spec, n_arrivals, force)
 
 
 def road_key(spec: RunSpec) -> Geometry | None:
@@ -163,12 +193,13 @@ def simulate_recorded(spec: RunSpec, seed: int, record_every: int = 4,
     lcl_n = np.zeros(1, np.int64)
     out = np.zeros(N_METRICS)
     det_x, det = detector_arrays(spec, detectors)
-    p, w = pack_run(spec)[()], pack_weights(spec)
+    p, w = run_record(spec), pack_weights(spec)
     road = road_key(spec)
     args = (p, w, arr.times, arr.lanes, arr.classes, arr.routes, arr.desired_speeds, arr.ramps,
             np.int64(seed), out, record_every, rec, rec_n, lcl, lcl_n, det_x,
             detectors.interval if detectors else 1.0, det,
-            None if road is None else road.compiled(), Path(run_path(p, w, False)))
+            None if road is None else road.compiled(), Path(run_path(p, w, False))
+            ) + incidents_and_reception(spec, len(arr))
     _run_all([args])
     fcd = _columns(rec[: rec_n[0]], FCD_COLUMNS, float_cols=("time", "pos", "speed", "accel"))
     lc = _columns(lcl[: lcl_n[0]], LC_COLUMNS, float_cols=("time", "pos"))

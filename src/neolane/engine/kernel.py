@@ -1,13 +1,14 @@
 """The compiled step loop: one call simulates a whole run.
 
 Per run, vehicles live in flat arrays indexed by vehicle id (0 is the incident vehicle,
-arrival i has id i + 1). Each lane keeps ``order[lane, 1:cnt[lane] + 1]``, its vehicle
-ids sorted by decreasing position, between two sentinels; the order is kept incrementally
-(vehicles never pass each other within a lane; lane changes and insertions insert at the
-sorted place), so every neighbour query is a pointer walk or a binary search, never
-O(N^2). Helpers called per vehicle take scalars and tuples, or are small enough for LLVM
-to inline (neolane.accounting's, which write the metric columns): passing arrays to a
-function that stays a call costs atomic reference counting in every call.
+arrival i has id i + 1, further incident vehicles follow the arrivals: engine.incidents).
+Each lane keeps ``order[lane, 1:cnt[lane] + 1]``, its vehicle ids sorted by decreasing
+position, between two sentinels; the order is kept incrementally (vehicles never pass each
+other within a lane; lane changes and insertions insert at the sorted place), so every
+neighbour query is a pointer walk or a binary search, never O(N^2). Helpers called per
+vehicle take scalars and tuples, or are small enough for LLVM to inline
+(neolane.accounting's, which write the metric columns): passing arrays to a function that
+stays a call costs atomic reference counting in every call.
 
 One step of length dt is a sequence of named phases, the methods of the reference stepper
 (neolane.reference._Run) one to one, so the two can be read side by side (the rules are in
@@ -16,6 +17,9 @@ docs/model.md):
 =================  ==========================================  ======================
 phase              what                                        reference
 =================  ==========================================  ======================
+incidents          incidents removed at their end, appearing   _Run.incidents
+                   at their start (engine.incidents; only
+                   with an incident table)
 update_broadcast   every ``detection.period`` s, when a class  _Run.update_broadcast
                    reads it (controller.broadcast)
 decide, apply      lane-change decisions on the state at t,    _Run.decide, _Run.apply
@@ -59,10 +63,11 @@ from neolane.accounting import (
     release, run_columns, trip_quantiles, vehicle_step,
 )
 from neolane.codes import FAILED, INCIDENT, INCIDENT_KINDS, RAMP
-from neolane.controller import lanes
+from neolane.controller import lanes, reception
 from neolane.controller.broadcast import BC_SPEEDS, update_broadcast
 from neolane.controller.idm import idm_accel
 from neolane.controller.phase import ANY_PATH, TARGET_LANE, lane_change_on
+from neolane.engine import incidents
 from neolane.layout import (
     CAV, DET_COUNT, DET_INV_SPEED_SUM, DET_OCCUPIED, DET_SPEED_SUM, DRAIN_VEH_STEPS, END_ZONE,
     EXITED_END, EXITED_RAMP, FAILURES, GUARD, HUMAN, N_PER_CLASS, ROUTED, SLOW_SPEED, T_DRAIN,
@@ -80,18 +85,23 @@ State = namedtuple("State", (
     "x", "v", "v0", "acc", "lane", "cls", "route", "next_lc", "last_from", "last_lc", "advice",
     "wish", "want", "order", "cnt", "queue", "q_head", "q_tail", "cands", "controlled",
     "lc_id", "lc_from", "lc_reason", "bc", "noise_key", "at_end", "t_in", "trip_tt",
-    "trip_cls", "det_next", "det_watch", "ctr", "clock", "ramp", "x_in", "waited"))
-"""The state of one run between steps (arrays only, so a batch stacks them): vehicles by
-id (cap = arrivals + 1 ids, then the front and back sentinels), the lanes' order lists,
-the desired speeds v0 [m/s] (the arrivals'; the incident vehicle and the sentinels
-idm.v0), the insertion queues, the broadcast, scratch arrays of the lane-change phase, the
-accumulators at the end (a drain's snapshot), the insertion times and completed trips,
-each vehicle's next detector (det_next, an index in det_x) and the front position [m]
-from which it needs the detectors (det_watch: its next detector, -inf while its body
-covers one), ``ctr`` (CTR_* counters) and ``clock`` (CLOCK_* times [s]); on a corridor
-road each vehicle's off-ramp (ramp: an index of the geometry's off-ramps), its entrance
-position x_in [m] and the causes of lane ends it has waited at (waited: one bit each,
-accounting.end_wait). The insertion queues are per entrance."""
+    "trip_cls", "det_next", "det_watch", "ctr", "clock", "ramp", "x_in", "waited", "inc_on",
+    "ring", "ring_k", "held", "held_at", "ge_bad"))
+"""The state of one run between steps (arrays only, so a batch stacks them): vehicles by id
+(cap ids: the arrivals and the incident vehicles, at least one; then the front and back
+sentinels), the lanes' order lists, the desired speeds v0 [m/s] (the arrivals'; the incident
+vehicle and the sentinels idm.v0), the insertion queues, the broadcast, scratch arrays of
+the lane-change phase, the accumulators at the end (a drain's snapshot), the insertion times
+and completed trips, each vehicle's next detector (det_next, an index in det_x) and the
+front position [m] from which it needs the detectors (det_watch: its next detector, -inf
+while its body covers one), ``ctr`` (CTR_* counters) and ``clock`` (CLOCK_* times [s]); on a
+corridor road each vehicle's off-ramp (ramp: an index of the geometry's off-ramps), its
+entrance position x_in [m] and the causes of lane ends it has waited at (waited: one bit
+each, accounting.end_wait). The insertion queues are per entrance. With an incident table
+(engine.incidents) each incident's status (inc_on); on the reception path (v2x,
+controller.reception) the ring of updates (ring, the steps they were computed at ring_k),
+each vehicle's held rows (held, held_at: the step each was computed at, -1: none) and its
+Gilbert-Elliott state (ge_bad); without them these are empty."""
 CTR_STEP, CTR_RELEASED, CTR_INCIDENT_EXITED, CTR_DRAINING, CTR_DONE, CTR_N_TRIPS = range(6)
 CLOCK_T_END, CLOCK_T_LAST = range(2)
 
@@ -128,12 +138,14 @@ def state_at(b, r):
                  b.cnt[r], b.queue[r], b.q_head[r], b.q_tail[r], b.cands[r], b.controlled[r],
                  b.lc_id[r], b.lc_from[r], b.lc_reason[r], b.bc[r], b.noise_key[r],
                  b.at_end[r], b.t_in[r], b.trip_tt[r], b.trip_cls[r], b.det_next[r],
-                 b.det_watch[r], b.ctr[r], b.clock[r], b.ramp[r], b.x_in[r], b.waited[r])
+                 b.det_watch[r], b.ctr[r], b.clock[r], b.ramp[r], b.x_in[r], b.waited[r],
+                 b.inc_on[r], b.ring[r], b.ring_k[r], b.held[r], b.held_at[r], b.ge_bad[r])
 
 
 @njit(cache=True, nogil=True)
 def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, arr_v0, arr_ramp, seed, out,
-                 rec_every, rec, rec_n, lcl, lcl_n, det_x, det_interval, det, geo, path=ANY_PATH):
+                 rec_every, rec, rec_n, lcl, lcl_n, det_x, det_interval, det, geo, path=ANY_PATH,
+                 incs=None, v2x=None):
     """Simulate one run; accumulate its metrics into ``out`` (layout.py columns).
 
     p: the run record (controller.record); weights: the per-class matrix
@@ -158,27 +170,39 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, arr_v0, arr_ra
     compiled without the detector code: numba prunes ``if det is not None`` branches).
     path: the lane-change phase's compilation (controller.phase.Path; the run's own,
     phase.run_path: only it is compiled). geo: the corridor road's geometry
-    (controller.lanes), None on a plain road.
+    (controller.lanes), None on a plain road. incs: the incident table
+    (engine.incidents; None: the run record's incident, the paper's); v2x: the reception
+    path (controller.reception; None: the shared broadcast).
 
     Lane ``ln`` holds its vehicles in order[ln, 1:cnt[ln] + 1]; order[ln, 0] is the front
     sentinel (id FRONT, x = +inf) and order[ln, cnt[ln] + 1] the back sentinel (id BACK,
     x = -inf, v = 0), so every neighbour is a plain array read: a missing leader is at
     +inf, a missing follower at -inf, the encoding the MOBIL terms expect.
     """
-    s = new_state(p, arr_t.shape[0] + 1, out.shape[0], geo)
-    init_state(p, arr_cls, arr_route, arr_v0, arr_ramp, seed, det_x, s)
+    n_inc = 1
+    if incs is not None:
+        n_inc = incs.shape[0]
+    s = new_state(p, arr_t.shape[0] + n_inc, out.shape[0], geo, incs, v2x)
+    init_state(p, arr_cls, arr_route, arr_v0, arr_ramp, seed, det_x, s, incs)
     run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n,
               det_x, det_interval, det, s, p.n_steps + p.drain_steps + 1, np.zeros(0, np.int64),
-              geo, path)
+              geo, path, incs, v2x)
     finish_run(p, s, out)
 
 
 @njit(cache=True)
-def new_state(p, cap, n_metrics, geo):
-    """An uninitialised State for up to cap - 1 arrivals (init_state fills it) on the road
-    of geo (controller.lanes; None: plain)."""
+def new_state(p, cap, n_metrics, geo, incs=None, v2x=None):
+    """An uninitialised State for cap ids (init_state fills it: the arrivals and the
+    incident vehicles, one id at least) on the road of geo (controller.lanes; None:
+    plain), with the incident table incs and the reception path v2x (None: none)."""
     nl = lanes.n_lanes(p, geo)
     ne = lanes.n_entrances(p, geo)
+    m = 0
+    if incs is not None:
+        m = incs.shape[0]
+    n_ring, n_blk, cap_rx = 0, 0, 0
+    if v2x is not None:
+        n_ring, n_blk, cap_rx = reception.ring_size(p), v2x[reception.V2X_BLK].shape[0], cap
     return State(np.empty(cap + 2), np.empty(cap + 2), np.empty(cap + 2), np.empty(cap),
                  np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
                  np.empty(cap), np.empty(cap, np.int64), np.empty(cap), np.empty(cap),
@@ -189,16 +213,20 @@ def new_state(p, cap, n_metrics, geo):
                  np.empty(BC_SPEEDS + nl), np.empty(cap, np.uint64), np.empty(n_metrics),
                  np.empty(cap), np.empty(cap), np.empty(cap, np.int64), np.empty(cap, np.int64),
                  np.empty(cap), np.empty(6, np.int64), np.empty(2), np.empty(cap, np.int64),
-                 np.empty(cap), np.empty(cap, np.int64))
+                 np.empty(cap), np.empty(cap, np.int64), np.empty(m, np.int64),
+                 np.empty((n_ring, n_blk, BC_SPEEDS + nl)), np.empty(n_ring, np.int64),
+                 np.empty((cap_rx, n_blk, BC_SPEEDS + nl)), np.empty((cap_rx, n_blk), np.int64),
+                 np.empty(cap_rx, np.int64))
 
 
 @njit(cache=True)
-def init_state(p, arr_cls, arr_route, arr_v0, arr_ramp, seed, det_x, s):
+def init_state(p, arr_cls, arr_route, arr_v0, arr_ramp, seed, det_x, s, incs=None):
     """Reset the State s to t = 0 before the first insertion (step -1): empty lanes but
-    the incident vehicle (id 0), arrivals i with class arr_cls[i], route arr_route[i],
-    desired speed arr_v0[i] [m/s] and off-ramp arr_ramp[i] (None: a plain road's, all 0)
-    as ids i + 1, the per-vehicle noise streams of ``seed``, the detectors det_x
-    (simulate_run) ahead of every vehicle."""
+    the incident vehicle (id 0; with an incident table incs, engine.incidents, those with
+    start 0), arrivals i with class arr_cls[i], route arr_route[i], desired speed
+    arr_v0[i] [m/s] and off-ramp arr_ramp[i] (None: a plain road's, all 0) as ids i + 1,
+    the per-vehicle noise streams of ``seed``, the detectors det_x (simulate_run) ahead of
+    every vehicle, no vehicle holding a broadcast row."""
     cap = s.x.shape[0] - 2
     front = cap
     back = cap + 1
@@ -241,7 +269,15 @@ def init_state(p, arr_cls, arr_route, arr_v0, arr_ramp, seed, det_x, s):
         s.v0[i + 1] = arr_v0[i]
         if arr_ramp is not None:
             s.ramp[i + 1] = arr_ramp[i]
-    if p.incident_kind != INCIDENT_NONE:
+    s.ring[:] = 0.0
+    s.ring_k[:] = -1
+    s.held[:] = 0.0
+    s.held_at[:] = -1
+    s.ge_bad[:] = 0
+    if incs is not None:
+        incidents.place_initial(incs, s.inc_on, s.cls, s.order, s.cnt, s.x, s.v, s.acc, s.lane,
+                                det_x, s.det_next, s.det_watch)
+    elif p.incident_kind != INCIDENT_NONE:
         s.cls[0] = INCIDENT
         s.lane[0] = p.incident_lane
         s.x[0] = p.incident_pos
@@ -261,11 +297,13 @@ def init_state(p, arr_cls, arr_route, arr_v0, arr_ramp, seed, det_x, s):
 
 @njit(cache=True)
 def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n, det_x,
-              det_interval, det, s, n_run, override, geo, path=ANY_PATH):
+              det_interval, det, s, n_run, override, geo, path=ANY_PATH, incs=None, v2x=None):
     """Advance the run in State s by up to n_run steps (fewer when it ends); returns True
     once the run has ended. Arguments as in simulate_run; override: the lane-change
     phase's per-vehicle override (controller.phase; length 0: none), path its compilation
-    (controller.phase.lane_change_on)."""
+    (controller.phase.lane_change_on). With incs, the incident phase
+    (engine.incidents.incident_phase) opens each step; with v2x, the broadcast rows and
+    their delivery (controller.reception) replace the shared broadcast."""
     if s.ctr[CTR_DONE] != 0:
         return True
     x, v, v0s, acc, lane, cls, route = s.x, s.v, s.v0, s.acc, s.lane, s.cls, s.route
@@ -280,6 +318,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     ramp, x_in, waited = s.ramp, s.x_in, s.waited
     nl = lanes.n_lanes(p, geo)
     back = x.shape[0] - 1
+    cap = back - 1
     L = p.idm_length
     dt = p.sim_dt
     # parameters read in the step loop, as loop-invariant locals
@@ -308,14 +347,23 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
         t = step * dt  # time at the start of this step
         t_new = (step + 1) * dt
         if step >= 0:
-            # update_broadcast (invalid once the incident vehicle has left the road)
+            if incs is not None:  # incidents removed at their end, appearing at their start
+                incidents.incident_phase(incs, s.inc_on, order, cnt, x, v, acc, lane, t, L,
+                                         det_x, det_next, det_watch)
+            # update_broadcast (invalid once the incident vehicle has left the road); on
+            # the reception path the rows of every blockage and their delivery
             if p.use_bc:
-                update_broadcast(p, order, cnt, x, v, step, seed, bc, geo)
+                if v2x is None:
+                    update_broadcast(p, order, cnt, x, v, step, seed, bc, geo)
+                else:
+                    reception.reception_step(p, v2x, s.ring, s.ring_k, s.held, s.held_at,
+                                             s.ge_bad, order, cnt, x, v, cls, step, seed)
             # decide, apply; then the applied changes' cooldowns, counts and log rows
             n_lc = lane_change_on(path, p, weights, order, cnt, x, v, v0s, lane, cls, route,
                                   next_lc, controlled, t, bc, want, cands, lc_id, lc_from,
                                   lc_reason, advice, wish, override,
-                                  lanes.ramps(geo, ramp), geo)
+                                  lanes.ramps(geo, ramp), geo,
+                                  reception.reading(p, v2x, s.held, s.held_at, step))
             for c in range(n_lc):
                 i = lc_id[c]
                 next_lc[i] = t + p.lc_cooldown
@@ -350,12 +398,14 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                         if x_lead_old > end:
                             x_ahead, v_ahead = end + L, 0.0
                             limit, v_limit = end, 0.0
-                    if cls[i] == INCIDENT and stopped_incident:
+                    if cls[i] == INCIDENT and incidents.is_stopped(incs, i, cap,
+                                                                   stopped_incident):
                         ai = 0.0
                         xn = xi
                         vn = 0.0
                     else:
-                        v0i = v0_incident if cls[i] == INCIDENT else v0s[i]
+                        v0i = (incidents.desired_speed(incs, i, cap, v0_incident)
+                               if cls[i] == INCIDENT else v0s[i])
                         ai = idm_accel(x_ahead - L - xi, vi, v_ahead, v0i, T, a, b, delta, s0)
                         if cls[i] != INCIDENT:
                             if merging and advice[i] < INF:  # a cap from the lane changes
@@ -411,7 +461,8 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                         x0 = x_in[i]
                     if xn >= road_end:
                         if cls[i] == INCIDENT:
-                            incident_exited = True
+                            if i == 0:  # sim.stop_when_incident_exits: the first incident
+                                incident_exited = True
                         else:
                             out[cls[i] * N_PER_CLASS + EXITED_END] += 1.0
                             add_distance(out, cls[i], xn - x0)
