@@ -50,6 +50,9 @@ class RunBatch:
         self.max_agents = check_count("max_agents", max_agents)
         if not (isinstance(view, (int, float)) and 1.0 <= view <= 1e4):
             raise ParamError(f"view: must be a number of metres in [1, 1e4], got {view!r}")
+        if spec.beyond_shared_broadcast:
+            raise ParamError(f"gym: does not simulate {spec.beyond_shared_broadcast} yet "
+                             "(the engine and the reference stepper do)")
         self.spec = spec
         self.view = float(view)
         road = road_key(spec)

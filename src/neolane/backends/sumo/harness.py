@@ -123,6 +123,9 @@ def run_one(spec: RunSpec, seed: int, *, record: bool = False,
     simulation's), class, route),
     "incident_positions": list of x [m] and "fcd": list of (t, id, lane, x, v) rows (both
     when ``record``), "arrivals": the schedule}."""
+    if spec.beyond_shared_broadcast:
+        raise ParamError(f"backend sumo: does not simulate {spec.beyond_shared_broadcast} "
+                         "yet (the engine and the reference stepper do)")
     from neolane.backends import sumo_network as net
 
     s = import_sumo()
