@@ -57,10 +57,8 @@ from neolane.layout import (
 from neolane.settings import IDMParams, RunSpec, Weights
 from neolane.settings.geometry import CLOSURE_START, ONRAMP_END, Closure, Geometry
 from neolane.settings.spec import ExtraIncident
-from neolane.rng import (
-    STREAM_ACCEL, STREAM_DETECTION, _GAMMA, _MASK, _TWO_POW_M53, _mix_py, normal_py,
-    stream_key_py,
-)
+from neolane.controller.reception import SIDELINK_PRR
+from neolane.rng import STREAM_ACCEL, STREAM_DETECTION, STREAM_V2X, normal_py, uniform_py
 
 GAP_MIN = 0.01
 """IDM gaps below this [m] are evaluated at this value."""
@@ -79,21 +77,8 @@ front is less than this far ahead of the ego's is strategic [m] (LC2013's
 REACT_TO_STOPPED_DISTANCE)."""
 OBSTACLE = -1
 """The class of a lane-end obstacle: a stopped virtual vehicle, never on a lane list."""
-STREAM_V2X = 3
-"""Key stream of the reception draws: i = vehicle id, k = 64 u (loss) and 64 u + 1 + b
-(the distance reception of blockage b) for broadcast update u."""
-SIDELINK_PRR = ((0.0, 1.0), (100.0, 0.96), (300.0, 0.69), (500.0, 0.53))
-"""(distance [m], packet reception ratio [-]) of the sidelink profile, linear in between,
-held at the last beyond it (5G NR sidelink, WiLabV2Xsim's highway example)."""
 TIME_EPS = 1e-9
 """Tolerance [s] when comparing an incident's start or end, or an age, with the clock."""
-
-
-def uniform_py(seed: int, stream: int, i: int, k: int) -> float:
-    """Draw k of the stream (seed, stream, i), uniform in [0, 1): the top 53 bits of
-    mix(stream_key + (k + 1) GAMMA) (the counter-based scheme of neolane.rng)."""
-    return (_mix_py((stream_key_py(seed, stream, i) + (k + 1) * _GAMMA) & _MASK) >> 11) \
-        * _TWO_POW_M53
 
 
 @dataclass(eq=False)
