@@ -1,7 +1,9 @@
 """Engine throughput on the paper's discretionary scenario (stopped incident, 1200 veh/h/lane,
 1200 s), in vehicle-steps per second, with the ratio to the plain-Python reference stepper
-measured in the same run on the same scenario; and on the corridor road of issue 24 (9 km,
-two on-ramps, two off-ramps, a closure; 1000 veh/h/lane, preset realistic, humans only).
+measured in the same run on the same scenario; with per-CAV V2X reception (profile sidelink:
+0.1 s latency, 500 m range, reception falling with distance; 20% and 100% NEO CAVs); and on
+the corridor road of issue 24 (9 km, two on-ramps, two off-ramps, a closure; 1000
+veh/h/lane, preset realistic, humans only).
 
     python -m benchmarks.engine_throughput [--quick] [--corridor-only]
 
@@ -80,6 +82,12 @@ def main() -> None:
                                 cav=MODELS["neo"]),
     }
     paper_cases = list(cases)
+    if not args.corridor_only:
+        for share in (0.2, 1.0):
+            neo = cases["NEO 20%"]
+            cases[f"sidelink {share:.0%}"] = neo.replace(
+                demand=dataclasses.replace(neo.demand, penetration=share),
+                detection=neo.detection.replace(profile="sidelink"))
     cases["corridor"] = corridor_spec()
     batches = (1, 16) if args.quick else (1, 16, 256)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
@@ -98,11 +106,11 @@ def main() -> None:
         for cfg in configs:
             if cfg[1] < 64 or r < 2:
                 best[cfg] = max(best[cfg], batch_rate(cases[cfg[0]], cfg[1], cfg[2], r))
-    print(f"\n{'case':<11} {'batch':>5} {'threads':>7} {'veh-steps/s':>12} {'per core':>10} "
+    print(f"\n{'case':<14} {'batch':>5} {'threads':>7} {'veh-steps/s':>12} {'per core':>10} "
           f"{'x reference':>12}")
     for (name, batch, threads), rate in best.items():
         times = f"{rate / ref[name]:>12.0f}" if name in ref else f"{'-':>12}"
-        print(f"{name:<11} {batch:>5} {threads:>7} {rate:>12.3e} {rate / threads:>10.3e} "
+        print(f"{name:<14} {batch:>5} {threads:>7} {rate:>12.3e} {rate / threads:>10.3e} "
               f"{times}")
     if ref:
         print("\nreference stepper (plain Python, first 120 s): "

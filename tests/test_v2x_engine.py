@@ -223,15 +223,17 @@ def test_reading_picks_the_nearest_blockage_downstream():
     assert reception.chosen(*args[:3], 500.0, *args[4:], 1.0) == -1
     assert reception.age(held, held_at, 0, 48, 0.25, math.inf) == 2.0
     road = (7.5, 4.0, 4.0, np.inf, 0.0, 100.0, 0.0, 0.0)
-    rx = (held, held_at, blk, np.zeros(width), 48, 0.25, math.inf)
-    row, head, road_v = reception.read(rx, 0, 2000.0, road)
+    rx = (held, held_at, blk, 0.25, math.inf)  # at step 48: t = 12 s
+    bc = np.full(width, np.nan)
+    head, road_v = reception.read(rx, 0, 2000.0, 12.0, road, bc)
     assert head == (1.0, 3000.0, 2800.0, 6.0, 5.0) and road_v[7] == 2.0  # lane 2, adjacent 1
-    row, head, road_v = reception.read(rx, 0, 500.0, road)
+    assert np.array_equal(bc, held[0, 1])
+    head, road_v = reception.read(rx, 0, 500.0, 12.0, road, bc)
     assert head == (1.0, 1000.0, 900.0, 1.0, 2.0) and road_v[:7] == road[:7]
     held[0, 1, BC_VALID] = 0.0  # an invalid row is never read
     assert reception.chosen(*args[:3], 2000.0, *args[4:], math.inf) == 0
     held_at[0, 0] = -1
-    assert reception.read(rx, 0, 2000.0, road)[1][0] == 0.0
+    assert reception.read(rx, 0, 2000.0, 12.0, road, bc)[0][0] == 0.0 and not bc.any()
     assert reception.age(held, held_at, 0, 48, 0.25, math.inf) == math.inf
 
 

@@ -22,6 +22,13 @@ without any of this) a vehicle's neighbours count within its lane's stretch, the
 obstacle replaces a missing leader, a change goes only into a lane that exists at x, the
 mandatory terms follow lanes.context (lane ends, the vehicle's own off-ramp), and so do
 the gap seeking and the strategic flag (corridor_strategic).
+
+On the reception path (``rx``, controller.reception.reading; None on the shared path,
+which compiles without it) each deciding vehicle reads its own row (reception.read, copied
+into ``bc``, the shared vector being unused there): the head tuple, the lane speeds and
+the incident lane of its chosen blockage replace the shared broadcast's in decide and
+apply. (bc is passed on as it is: an array variable bound to another per vehicle costs
+the reference counting of every binding.)
 """
 
 import numpy as np
@@ -135,7 +142,7 @@ def lane_change_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_l
     (neolane.gym). geo: the compiled road geometry (controller.lanes; None: the plain
     road), ramp (by id) each routed vehicle's off-ramp there (read only with geo).
     rx: what each vehicle reads on the reception path (controller.reception.reading;
-    reception.read replaces bc and the incident lane per vehicle), None: bc for all.
+    reception.read writes its row into bc and gives its incident lane), None: bc for all.
     """
     path = run_path(p, weights, override.shape[0] > 0)
     if path == POLICY_PATH:
@@ -198,7 +205,7 @@ def run_path(p, weights, policy):
 @njit(cache=True)
 def paper_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                 bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp, geo,
-                rx=None):
+                rx):
     """The paper's model: compiled with no model dispatch, no hold, the short weight tuple
     and IDM_DELTA, no requests (arguments: lane_change_phase)."""
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
@@ -211,7 +218,7 @@ def paper_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, con
 @njit(cache=True)
 def model_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                 bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp, geo,
-                rx=None):
+                rx):
     """Each class's model (models.local_incentive), the hold, every weight column and
     IDM_DELTA, no requests (arguments: lane_change_phase)."""
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
@@ -224,7 +231,7 @@ def model_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, con
 @njit(cache=True)
 def policy_phase(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                  bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp,
-                 geo, rx=None):
+                 geo, rx):
     """A policy's requests (requested; none when override is empty), each class's model,
     the hold and the run's IDM exponent (with pow) (arguments: lane_change_phase)."""
     return decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
@@ -336,7 +343,7 @@ def decisions(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled,
 @njit(cache=True, inline="always")
 def decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc, controlled, t,
                      bc, want, cands, out_id, out_from, out_reason, advice, wish, override, ramp,
-                     geo, local_incentive, class_weights, hold, request, delta, rx=None):
+                     geo, local_incentive, class_weights, hold, request, delta, rx):
     """The phase with given model, weight-tuple, hold and request functions (compiled for
     each combination it is called with; class_weights: paper_weights or all_weights) and
     IDM exponent delta (the run's; lane_change_phase passes the constant IDM_DELTA where
@@ -349,7 +356,7 @@ def decide_and_apply(p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc
     front_to_back(cands, n_cand, lane, x, out_id)
     return apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand,
                  out_id, out_from, out_reason, ramp, geo, local_incentive, class_weights, delta,
-                 rx)
+                 rx, t)
 
 
 @njit(cache=True, inline="always")
@@ -426,9 +433,9 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
             if routed and xi >= lanes.fail_position(geo, ramp, i, fail_pos, fail_offset):
                 continue
             vi = v[i]
-            bci, head_i, road_v = bc, head, road
-            if rx is not None:  # the vehicle's own row (controller.reception)
-                bci, head_i, road_v = reception.read(rx, i, xi, road)
+            head_i, road_v = head, road
+            if rx is not None:  # the vehicle's own row into bc (controller.reception)
+                head_i, road_v = reception.read(rx, i, xi, t, road, bc)
             idm_i = (v0[i], T, a, b, delta, s0)  # with the ego's desired speed
             w = class_weights(weights, cls[i])
             lead = order[ln, k - 1]
@@ -453,12 +460,12 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
             # (as a loop over (-1, 1) it compiled 9-12% slower: docs/performance.md, 0g)
             if ln > 0 and lanes.exists(geo, ln - 1, xi):
                 best, best_dir, req_safe = toward(-1, pr, best, best_dir, req, req_safe, order,
-                                                  x, v, v0, bci, head_i, xi, vi, ln, a_c, d_old,
+                                                  x, v, v0, bc, head_i, xi, vi, ln, a_c, d_old,
                                                   vl, routed, w, road_i, idm_i,
                                                   local_incentive, geo, mc, back, x_safe)
             if ln < nl - 1 and lanes.exists(geo, ln + 1, xi):
                 best, best_dir, req_safe = toward(1, pl, best, best_dir, req, req_safe, order,
-                                                  x, v, v0, bci, head_i, xi, vi, ln, a_c, d_old,
+                                                  x, v, v0, bc, head_i, xi, vi, ln, a_c, d_old,
                                                   vl, routed, w, road_i, idm_i,
                                                   local_incentive, geo, mc, back, x_safe)
             # strategic (LC2013): towards the ramp, or away from a stopped leader close ahead
@@ -555,11 +562,11 @@ def toward(d, pt, best, best_dir, req, req_safe, order, x, v, v0, bc, head, xi, 
 
 @njit(cache=True, inline="always")
 def apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n_cand, out_id,
-          out_from, out_reason, ramp, geo, local_incentive, class_weights, delta, rx=None):
+          out_from, out_reason, ramp, geo, local_incentive, class_weights, delta, rx, t):
     """Apply the decisions cands[:n_cand] (sorted front to back) one by one, each
     re-checked for safety against the lanes as already changed (on a corridor road with
     the neighbours, mandatory terms and urgency of decide; with rx each vehicle's own
-    broadcast, as in decide); returns how many were applied (written to out_id, out_from,
+    broadcast at t [s], as in decide); returns how many were applied (written to out_id, out_from,
     out_reason)."""
     L = p.idm_length
     idm, road, head, _, fail_pos = _context(p, bc, delta, geo)
@@ -591,11 +598,11 @@ def apply(p, weights, order, cnt, x, v, v0, lane, cls, route, bc, want, cands, n
         fol2 = lanes.follower(tc, x[fol2], fol2, back)
         a_c, d_old = current_lane_terms(xi, v[i], xl, vl, x[fol], v[fol], L, v0[i], v0[fol], T,
                                         a, b, delta, s0, w[W_LAMBDA_P] != 0.0)
-        bci, head_i, road_v = bc, head, road
-        if rx is not None:  # the vehicle's own row (controller.reception)
-            bci, head_i, road_v = reception.read(rx, i, xi, road)
+        head_i, road_v = head, road
+        if rx is not None:  # the vehicle's own row into bc (controller.reception)
+            head_i, road_v = reception.read(rx, i, xi, t, road, bc)
         valid, x_head, x_tail, v_inc, v_adj = head_i
-        bcs = (valid, x_head, x_tail, bci[BC_SPEEDS + ln], bci[BC_SPEEDS + tl], v_inc, v_adj)
+        bcs = (valid, x_head, x_tail, bc[BC_SPEEDS + ln], bc[BC_SPEEDS + tl], v_inc, v_adj)
         if geo is None:
             _, road_i = merging_road(road_v, routed, ln, xi, fail_pos, p.lc_merge_distance,
                                      p.lc_b_safe_urgent)

@@ -1,8 +1,8 @@
 """V2X reception of the broadcast: each reading vehicle holds its own rows (docs/model.md,
 "V2X reception"). Shared by the compiled simulators.
 
-A run takes this path (the engine's ``v2x``: a tuple (blockage table, readers by class,
-an invalid row), see pack) when its reception is not ideal or it has more than one
+A run takes this path (the engine's ``v2x``: a tuple (blockage table, readers by class),
+see pack) when its reception is not ideal or it has more than one
 blockage; otherwise the single shared vector of controller.broadcast. The rules:
 
 - Readers: vehicles of a class that reads the broadcast (Weights.uses_broadcast). Others
@@ -37,7 +37,6 @@ from neolane.controller.broadcast import (
 )
 from neolane.controller.lanes import by_road
 from neolane.rng import STREAM_V2X, uniform
-from neolane.settings.geometry import Geometry
 
 SIDELINK_PRR = ((0.0, 1.0), (100.0, 0.96), (300.0, 0.69), (500.0, 0.53))
 """Packet reception ratio of the sidelink profile against the distance (d [m], PRR [-]):
@@ -48,9 +47,9 @@ _PRR_P = tuple(q for _, q in SIDELINK_PRR)
 SIDELINK = V2X_PROFILES.index("sidelink")
 DRAWS_PER_UPDATE = 64
 """Draw indices per vehicle and update: U1, then U2(b) of blockages b < 63."""
-V2X_BLK, V2X_READS, V2X_NONE = range(3)
+V2X_BLK, V2X_READS = range(2)
 """Entries of the compiled ``v2x`` tuple: the blockage table (broadcast.blockage_table),
-readers by class code (1: the class reads), an invalid row (zeros)."""
+readers by class code (1: the class reads)."""
 AGE_EPS = 1e-9
 """[s] tolerance of the max_age test (k steps of dt are rounded)."""
 
@@ -67,16 +66,15 @@ def needed(spec) -> bool:
 
 
 def pack(spec, n_arrivals: int, force: bool = False) -> tuple | None:
-    """The compiled ``v2x`` of a run with n_arrivals arrivals (V2X_BLK, V2X_READS,
-    V2X_NONE), None where not needed (``force``: whenever there is a blockage, e.g. to
+    """The compiled ``v2x`` of a run with n_arrivals arrivals (V2X_BLK, V2X_READS), None
+    where not needed (``force``: whenever there is a blockage, e.g. to
     compare an ideal reception with the shared path)."""
     if not (needed(spec) or (force and n_blockages(spec) > 0)):
         return None
     reads = np.zeros(N_CLASSES, np.int64)
     reads[HUMAN] = int(spec.human.uses_broadcast)
     reads[CAV] = int(spec.cav.uses_broadcast)
-    return (blockage_table(spec, n_arrivals), reads,
-            np.zeros(BC_SPEEDS + Geometry.of(spec).n_lanes))
+    return blockage_table(spec, n_arrivals), reads
 
 
 @njit(cache=True)
@@ -164,16 +162,17 @@ def lost(seed, i, u, loss, burst, ge_bad):
     return ge_bad[i] != 0
 
 
-def _no_reading(p, v2x, held, held_at, step):
+def _no_reading(p, v2x, held, held_at):
     return None
 
 
 @by_road(_no_reading, on="v2x")
-def reading(p, v2x, held, held_at, step):
-    """What the lane-change phase reads at step ``step`` (controller.phase, ``rx``): (held,
-    held_at, the blockage table, an invalid row, step, dt [s], max_age [s]); None on the
-    shared path (v2x None)."""
-    return (held, held_at, v2x[V2X_BLK], v2x[V2X_NONE], step, p.sim_dt, p.detection_max_age)
+def reading(p, v2x, held, held_at):
+    """What the lane-change phase reads (controller.phase, ``rx``): (held, held_at, the
+    blockage table, dt [s], max_age [s]); None on the shared path (v2x None), which then
+    passes no array per step (each such argument's reference counting costs the step loop
+    4-6%: docs/performance.md)."""
+    return (held, held_at, v2x[V2X_BLK], p.sim_dt, p.detection_max_age)
 
 
 @njit(cache=True, inline="always")
@@ -206,24 +205,22 @@ def chosen(held, held_at, i, xi, step, dt, max_age):
 
 
 @njit(cache=True, inline="always")
-def read(rx, i, xi, road):
-    """Vehicle i's (at xi [m]) broadcast in the lane-change phase (rx: reading): (its row,
-    the head tuple (valid, x_h, x_t, v_avg of the blockage's lane, v_avg of the lane next
-    to it) and ``road`` with that blockage's lane as the incident lane), as
-    phase._context gives them on the shared path."""
-    held, held_at, blk, none_row, step, dt, max_age = rx
+def read(rx, i, xi, t, road, bc):
+    """Vehicle i's (at xi [m]) broadcast in the lane-change phase at t = step * dt [s] (rx:
+    reading): its row copied into ``bc`` (an invalid one: valid = 0), and (the head tuple
+    (valid, x_h, x_t, v_avg of the blockage's lane, v_avg of the lane next to it), ``road``
+    with that blockage's lane as the incident lane), as phase._context gives them on the
+    shared path."""
+    held, held_at, blk, dt, max_age = rx
+    step = int(round(t / dt))
     b = chosen(held, held_at, i, xi, step, dt, max_age)
-    row = none_row
-    lane = int(blk[0, BLK_LANE])
-    if b >= 0:
-        row = held[i, b]
-        lane = int(blk[b, BLK_LANE])
-    nl = row.shape[0] - BC_SPEEDS
+    lane = int(blk[max(b, 0), BLK_LANE])
+    for c in range(bc.shape[0]):
+        bc[c] = held[i, b, c] if b >= 0 else 0.0
+    nl = bc.shape[0] - BC_SPEEDS
     adj = lane + 1 if lane + 1 < nl else max(lane - 1, 0)
-    head = (row[BC_VALID], row[BC_HEAD], row[BC_TAIL], row[BC_SPEEDS + lane],
-            row[BC_SPEEDS + adj])
-    return row, head, (road[0], road[1], road[2], road[3], road[4], road[5], road[6],
-                       float(lane))
+    head = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + lane], bc[BC_SPEEDS + adj])
+    return head, (road[0], road[1], road[2], road[3], road[4], road[5], road[6], float(lane))
 
 
 @njit(cache=True)

@@ -1,4 +1,6 @@
-"""The fast engine: packs run specs into flat records and calls the compiled kernel.
+"""The fast engine: packs run specs into flat records and calls the compiled kernel (with
+the incident table and the V2X reception path where a run needs them:
+incidents_and_reception).
 
 ``simulate(specs, seeds)`` runs a batch on numba.get_num_threads() threads, one compiled
 call per run, and returns the raw metric matrix; ``simulate_recorded(spec, seed)`` runs

@@ -340,6 +340,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
     t_end = s.clock[CLOCK_T_END]
     t_last = s.clock[CLOCK_T_LAST]
     total = p.n_steps + p.drain_steps
+    rx = reception.reading(p, v2x, s.held, s.held_at)  # what the lane changes read (None)
     stop = min(ctr[CTR_STEP] + n_run, total)
     done = stop == total
 
@@ -362,8 +363,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
             n_lc = lane_change_on(path, p, weights, order, cnt, x, v, v0s, lane, cls, route,
                                   next_lc, controlled, t, bc, want, cands, lc_id, lc_from,
                                   lc_reason, advice, wish, override,
-                                  lanes.ramps(geo, ramp), geo,
-                                  reception.reading(p, v2x, s.held, s.held_at, step))
+                                  lanes.ramps(geo, ramp), geo, rx)
             for c in range(n_lc):
                 i = lc_id[c]
                 next_lc[i] = t + p.lc_cooldown
