@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 
 from neolane import engine
 from neolane import layout as L
@@ -199,10 +200,17 @@ def test_same_seed_same_run():
     spec = neo(detection={"profile": "sidelink", "loss": 0.3, "burst": 4.0},
                incident={"end": 200.0})
     (a, sa), (b, sb), (c, _) = (run_state(spec, seed) for seed in (8, 8, 9))
-    assert np.array_equal(a, b) and np.array_equal(sa.held, sb.held)
+    held = sa.held_at >= 0
+    assert np.array_equal(a, b) and np.array_equal(sa.held[held], sb.held[held])
     assert np.array_equal(sa.held_at, sb.held_at) and np.array_equal(sa.ge_bad, sb.ge_bad)
     assert not np.array_equal(a, c)
     assert (sa.held_at >= 0).any()
+
+
+@njit
+def read(rx, i, xi, t, road, bc):
+    """reception.read, from Python."""
+    return reception.read(rx, i, xi, t, road, bc)
 
 
 def test_reading_picks_the_nearest_blockage_downstream():
@@ -225,15 +233,15 @@ def test_reading_picks_the_nearest_blockage_downstream():
     road = (7.5, 4.0, 4.0, np.inf, 0.0, 100.0, 0.0, 0.0)
     rx = (held, held_at, blk, 0.25, math.inf)  # at step 48: t = 12 s
     bc = np.full(width, np.nan)
-    head, road_v = reception.read(rx, 0, 2000.0, 12.0, road, bc)
+    head, road_v = read(rx, 0, 2000.0, 12.0, road, bc)
     assert head == (1.0, 3000.0, 2800.0, 6.0, 5.0) and road_v[7] == 2.0  # lane 2, adjacent 1
     assert np.array_equal(bc, held[0, 1])
-    head, road_v = reception.read(rx, 0, 500.0, 12.0, road, bc)
+    head, road_v = read(rx, 0, 500.0, 12.0, road, bc)
     assert head == (1.0, 1000.0, 900.0, 1.0, 2.0) and road_v[:7] == road[:7]
     held[0, 1, BC_VALID] = 0.0  # an invalid row is never read
     assert reception.chosen(*args[:3], 2000.0, *args[4:], math.inf) == 0
     held_at[0, 0] = -1
-    assert reception.read(rx, 0, 2000.0, 12.0, road, bc)[0][0] == 0.0 and not bc.any()
+    assert read(rx, 0, 2000.0, 12.0, road, bc)[0][0] == 0.0 and not bc.any()
     assert reception.age(held, held_at, 0, 48, 0.25, math.inf) == math.inf
 
 

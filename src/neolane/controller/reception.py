@@ -204,13 +204,19 @@ def chosen(held, held_at, i, xi, step, dt, max_age):
     return near if near >= 0 else far
 
 
-@njit(cache=True, inline="always")
+def _shared_read(rx, i, xi, t, road, bc):
+    return None
+
+
+@by_road(_shared_read, on="rx")
 def read(rx, i, xi, t, road, bc):
     """Vehicle i's (at xi [m]) broadcast in the lane-change phase at t = step * dt [s] (rx:
-    reading): its row copied into ``bc`` (an invalid one: valid = 0), and (the head tuple
-    (valid, x_h, x_t, v_avg of the blockage's lane, v_avg of the lane next to it), ``road``
-    with that blockage's lane as the incident lane), as phase._context gives them on the
-    shared path."""
+    reading; compiled code only, never called with rx None): its row copied into ``bc``
+    (an invalid one: valid = 0), and (the head tuple (valid, x_h, x_t, v_avg of the
+    blockage's lane, v_avg of the lane next to it), ``road`` with that blockage's lane as
+    the incident lane), as phase._context gives them on the shared path. An overload,
+    typed only where called: the paper's lane-change phase, whose call is pruned, compiles
+    none of it."""
     held, held_at, blk, dt, max_age = rx
     step = int(round(t / dt))
     b = chosen(held, held_at, i, xi, step, dt, max_age)
@@ -221,6 +227,18 @@ def read(rx, i, xi, t, road, bc):
     adj = lane + 1 if lane + 1 < nl else max(lane - 1, 0)
     head = (bc[BC_VALID], bc[BC_HEAD], bc[BC_TAIL], bc[BC_SPEEDS + lane], bc[BC_SPEEDS + adj])
     return head, (road[0], road[1], road[2], road[3], road[4], road[5], road[6], float(lane))
+
+
+@njit(cache=True)
+def clear(ring_k, held_at, ge_bad):
+    """No update computed (ring_k -1), no row held (held_at -1), every Gilbert-Elliott
+    state good: a run's reception at t = 0."""
+    for k in range(ring_k.shape[0]):
+        ring_k[k] = -1
+    for i in range(held_at.shape[0]):
+        ge_bad[i] = 0
+        for b in range(held_at.shape[1]):
+            held_at[i, b] = -1
 
 
 @njit(cache=True)

@@ -101,7 +101,7 @@ each, accounting.end_wait). The insertion queues are per entrance. With an incid
 (engine.incidents) each incident's status (inc_on); on the reception path (v2x,
 controller.reception) the ring of updates (ring, the steps they were computed at ring_k),
 each vehicle's held rows (held, held_at: the step each was computed at, -1: none) and its
-Gilbert-Elliott state (ge_bad); without them these are empty."""
+Gilbert-Elliott state (ge_bad); without them these have one unused entry each."""
 CTR_STEP, CTR_RELEASED, CTR_INCIDENT_EXITED, CTR_DRAINING, CTR_DONE, CTR_N_TRIPS = range(6)
 CLOCK_T_END, CLOCK_T_LAST = range(2)
 
@@ -197,10 +197,10 @@ def new_state(p, cap, n_metrics, geo, incs=None, v2x=None):
     plain), with the incident table incs and the reception path v2x (None: none)."""
     nl = lanes.n_lanes(p, geo)
     ne = lanes.n_entrances(p, geo)
-    m = 0
+    m = 1  # without incs and v2x their fields have one entry each (unused)
     if incs is not None:
         m = incs.shape[0]
-    n_ring, n_blk, cap_rx = 0, 0, 0
+    n_ring, n_blk, cap_rx = 1, 1, 1
     if v2x is not None:
         n_ring, n_blk, cap_rx = reception.ring_size(p), v2x[reception.V2X_BLK].shape[0], cap
     return State(np.empty(cap + 2), np.empty(cap + 2), np.empty(cap + 2), np.empty(cap),
@@ -269,11 +269,7 @@ def init_state(p, arr_cls, arr_route, arr_v0, arr_ramp, seed, det_x, s, incs=Non
         s.v0[i + 1] = arr_v0[i]
         if arr_ramp is not None:
             s.ramp[i + 1] = arr_ramp[i]
-    s.ring[:] = 0.0
-    s.ring_k[:] = -1
-    s.held[:] = 0.0
-    s.held_at[:] = -1
-    s.ge_bad[:] = 0
+    reception.clear(s.ring_k, s.held_at, s.ge_bad)
     if incs is not None:
         incidents.place_initial(incs, s.inc_on, s.cls, s.order, s.cnt, s.x, s.v, s.acc, s.lane,
                                 det_x, s.det_next, s.det_watch)
