@@ -82,7 +82,8 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     v0 = np.full(cap + 2, p.idm_v0)  # idm.v0_spread is refused in this backend
     n_out = lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                            controlled, t, bc, want, cands, out_id, out_from, out_reason,
-                           advice, wish, np.zeros(0, np.int64), road.ramps(geo, ramp), geo)
+                           advice, wish, np.zeros(0, np.int64), road.ramps(geo, ramp), geo,
+                           None)  # the shared broadcast (beyond_shared_broadcast is refused)
     for c in range(n_out):
         out_target[c] = lane[out_id[c]]
     return n_out
