@@ -116,9 +116,9 @@ def update_broadcast(p, order, cnt, x, v, step, seed, bc, geo):
     updates_every = max(1, int(round(p.detection_period / p.sim_dt)))
     if step % updates_every == 0:
         if geo is not None and lanes.closure_blockage(p, geo):
-            detect_blockage(order, cnt, x, v, int(geo[lanes.BLK][0]), geo[lanes.BLK][1],
-                            p.idm_length, p.detection_queue_speed, p.detection_queue_gap,
-                            p.detection_window, p.idm_v0, bc)
+            detect_blockage(order, cnt, x, v, lanes.blockage_lane(p, geo),
+                            lanes.blockage_pos(geo), p.idm_length, p.detection_queue_speed,
+                            p.detection_queue_gap, p.detection_window, p.idm_v0, bc)
         else:
             detect(order, cnt, x, v, 0, p.incident_lane, p.idm_length,
                    p.detection_queue_speed, p.detection_queue_gap, p.detection_window,

@@ -457,8 +457,9 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
                                                            and cls[lead] == INCIDENT
                                                            and v[lead] == 0.0))
             else:
-                strategic = corridor_strategic(geo, mc, ln, best_dir, routed, xi, lead, xl, x,
-                                               v, cls)
+                strategic = corridor_strategic(mc, best_dir, routed, xi, xl, x[lead],
+                                               x[lead] < math.inf and cls[lead] == INCIDENT
+                                               and v[lead] == 0.0)
             best_dir = hold(wish, i, best_dir, best, threshold, w, t, hold_p, vi, strategic)
             if req != OVERRIDE_FREE:
                 best_dir = req if req_safe else 0
@@ -496,22 +497,24 @@ def decide(p, weights, order, cnt, x, v, v0, cls, route, next_lc, controlled, t,
 
 
 @njit(cache=True, inline="always")
-def corridor_strategic(geo, mc, ln, best_dir, routed, xi, lead, xl, x, v, cls):
-    """decide's ``strategic`` on a corridor road for the ego at xi [m] in lane ln (context
-    mc, lanes.context; lead: the id of its nearest vehicle ahead, xl [m] its effective
-    leader's position): towards the ramp (routed, to the right), or its effective leader
-    is within REACT_TO_STOPPED and a stopped incident vehicle or the lane-end obstacle, or
-    its lane ends ahead and lane ln + best_dir is nearer to a lane that exists there."""
+def corridor_strategic(mc, best_dir, routed, xi, xl, x_lead, stopped_lead):
+    """decide's ``strategic`` on a corridor road for the ego at xi [m] (context mc,
+    lanes.context; xl [m] its effective leader's position, x_lead [m] its nearest vehicle
+    ahead's, stopped_lead: that one is a stopped incident vehicle): towards the ramp
+    (routed, to the right), or its effective leader is within REACT_TO_STOPPED and a
+    stopped incident vehicle or the lane-end obstacle, or its lane ends ahead and the lane
+    on side best_dir is nearer to a lane that exists there (scalars only: an array
+    argument costs reference counts per call)."""
     hi = mc[lanes.HI]
     if routed and best_dir < 0:
         return True
     if xl - xi < REACT_TO_STOPPED:
-        if x[lead] > hi:  # the lane-end obstacle
+        if x_lead > hi:  # the lane-end obstacle
             return True
-        if cls[lead] == INCIDENT and v[lead] == 0.0:
+        if stopped_lead:
             return True
     return (best_dir != 0 and hi < math.inf
-            and lanes.exit_distance(geo, ln + best_dir, hi) < mc[lanes.DIST])
+            and lanes.side_distance(mc, best_dir) < mc[lanes.DIST])
 
 
 @njit(cache=True, inline="always")

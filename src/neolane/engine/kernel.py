@@ -34,7 +34,7 @@ lanes: moving them into functions called once per step costs 4-6% of the through
 array arguments' reference counting; measured A/B, docs/performance.md).
 
 A corridor road (docs/model.md, "Corridor roads") reaches the kernel as ``geo``, the
-tuple of settings.geometry.Geometry.compiled() read through controller.lanes; a plain
+array of settings.geometry.Geometry.compiled() read through controller.lanes; a plain
 road (the paper's) as None, which numba compiles without any of the corridor rules (every
 one sits behind ``geo is not None``, pruned as ``det``'s are). There the move sees the
 lane-end obstacle and the guard keeps x' <= end, waiting at lane ends is counted after the
@@ -169,7 +169,7 @@ def simulate_run(p, weights, arr_t, arr_lane, arr_cls, arr_route, arr_v0, arr_ra
     init_state(p, arr_cls, arr_route, arr_v0, arr_ramp, seed, det_x, s)
     run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl, lcl_n,
               det_x, det_interval, det, s, p.n_steps + p.drain_steps + 1, np.zeros(0, np.int64),
-              geo, path)
+              lanes.borrowed(geo), path)
     finish_run(p, s, out)
 
 
@@ -423,8 +423,8 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
                     if route[i] == RAMP:
                         r_pos, r_lane, r_fail = ramp_pos, TARGET_LANE, fail_pos
                         if geo is not None:  # its own off-ramp
-                            r_pos = geo[lanes.OFF_POS][ramp[i]]
-                            r_lane = geo[lanes.OFF_LANE][ramp[i]]
+                            r_pos = lanes.off_pos(geo, ramp[i])
+                            r_lane = lanes.off_lane(geo, ramp[i])
                             r_fail = r_pos - fail_offset
                         if ln == r_lane and xn >= r_pos:
                             out[cls[i] * N_PER_CLASS + EXITED_RAMP] += 1.0
@@ -454,8 +454,7 @@ def run_steps(p, weights, arr_t, arr_lane, seed, out, rec_every, rec, rec_n, lcl
             if geo is None:
                 pt = cnt[ln] + 1
             else:  # e indexes the entrances, not the lanes
-                ln = geo[lanes.ENTR_LANE][e]
-                pos = geo[lanes.ENTR_POS][e]
+                ln, pos = lanes.entrance(geo, e)
                 pt = lanes.first_behind(order, cnt, ln, x, pos)
             j = order[ln, pt - 1]  # the leader, or the front sentinel (free road: v0)
             x_ahead, v_ahead = x[j], v[j]

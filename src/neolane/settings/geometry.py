@@ -23,6 +23,13 @@ from neolane.settings.schema import REQUIRED, Section, setting
 
 ONRAMP_END, CLOSURE_START = 1, 2
 """Causes of a lane end ahead of a vehicle (the stretch of its lane ends there)."""
+(G_LANES, G_WIDTH, G_N_OFF, G_N_ENTR, G_SEG, G_OFF, G_ENTR, G_BLK_LANE,
+ G_BLK_POS) = range(9)
+N_HEADER = 9
+"""The header of Geometry.compiled(): its entries' indices, its length."""
+S_LO, S_HI, S_DIST, S_CAUSE, S_SEEK, S_SIDE_RIGHT, S_SIDE_LEFT = range(7)
+SEG_FIELDS = 7
+"""The fields of a stretch in Geometry.compiled(), their number."""
 
 
 @dataclass(frozen=True)
@@ -178,36 +185,53 @@ class Geometry:
                 "closures": [dataclasses.asdict(c) for c in self.closures]}
 
     def compiled(self):
-        """The geometry as the compiled simulators read it, a tuple of arrays:
-        seg_lo, seg_hi [lanes, S] [m]: each lane's stretches sorted by start (padded with
-        +inf; seg_hi +inf for a stretch to the road end); seg_dist [lanes, S]: lanes from
-        the lane to the nearest lane that exists where the stretch ends (0 to the road
-        end); seg_cause [lanes, S]: ONRAMP_END or CLOSURE_START (0 to the road end);
-        n_seg [lanes]; off_pos [K] [m], off_lane [K]: the off-ramps; entr_lane [E],
-        entr_pos [E] [m]: the entrances; blk [2]: the broadcast's blockage (lane, start
-        [m]) of the first closure, (-1, +inf) when none."""
+        """The geometry as the compiled simulators read it (controller.lanes): one float
+        array. Its header (N_HEADER entries at G_*): the lanes, the stretches' width W
+        (the most stretches of a lane), the off-ramps, the entrances, where the stretch,
+        off-ramp and entrance fields start, the blockage (lane, start [m]) of the first
+        closure ((-1, +inf) when none); then the stretches per lane [lanes]; then per lane
+        W records of SEG_FIELDS (S_*) for its stretches sorted by start (padded): start,
+        end [m] (+inf to the road end), the lanes from the lane to the nearest lane that
+        exists at the end (0 to the road end), the cause (ONRAMP_END, CLOSURE_START; 0 to
+        the road end), the direction towards that nearest lane (-1 right, also when both
+        sides are as near; +1 left; 0: none), the lanes to it from the lane on the right
+        and from the lane on the left; then (pos [m], lane) per off-ramp, then (lane, pos
+        [m]) per entrance. Lane indices and counts are exact in floats."""
         import numpy as np
 
         nl = self.n_lanes
+
+        def towards(lane, x):  # -1 / +1 towards the nearest lane existing at x, 0: none
+            d = self.exit_distance(lane, x)
+            if d == 0 or d >= nl:
+                return 0
+            return -1 if self.exists(lane - d, x) else 1
+
         width = max([sum(1 for s in self.stretches if s[0] == ln) for ln in range(nl)] + [1])
-        seg_lo = np.full((nl, width), math.inf)
-        seg_hi = np.full((nl, width), math.inf)
-        seg_dist = np.zeros((nl, width), np.int64)
-        seg_cause = np.zeros((nl, width), np.int64)
-        n_seg = np.zeros(nl, np.int64)
+        n_seg = [0] * nl
+        seg = np.zeros((nl, width, SEG_FIELDS))
+        seg[:, :, S_LO] = math.inf
+        seg[:, :, S_HI] = math.inf
         for ln, a, b in self.stretches:
-            k = n_seg[ln]
-            seg_lo[ln, k] = a
+            rec = seg[ln, n_seg[ln]]
+            rec[S_LO] = a
             if b < self.length:
-                seg_hi[ln, k] = b
-                seg_dist[ln, k] = self.exit_distance(ln, b)
-                seg_cause[ln, k] = ONRAMP_END if ln < self.aux else CLOSURE_START
+                rec[S_HI] = b
+                rec[S_DIST] = self.exit_distance(ln, b)
+                rec[S_CAUSE] = ONRAMP_END if ln < self.aux else CLOSURE_START
+                rec[S_SEEK] = towards(ln, b)
+                rec[S_SIDE_RIGHT] = self.exit_distance(ln - 1, b)
+                rec[S_SIDE_LEFT] = self.exit_distance(ln + 1, b)
             n_seg[ln] += 1
-        off_pos = np.array([r[0] for r in self.offramps], float)
-        off_lane = np.array([r[1] for r in self.offramps], np.int64)
-        entr_lane = np.array([e[0] for e in self.entrances], np.int64)
-        entr_pos = np.array([e[1] for e in self.entrances], float)
-        blk = np.array([-1.0, math.inf] if self.blockage is None else
-                       [float(self.blockage[0]), self.blockage[1]])
-        return (seg_lo, seg_hi, seg_dist, seg_cause, n_seg, off_pos, off_lane, entr_lane,
-                entr_pos, blk)
+        blk = (-1.0, math.inf) if self.blockage is None else (float(self.blockage[0]),
+                                                             self.blockage[1])
+        off = [v for pos, ln, _ in self.offramps for v in (pos, ln)]
+        entr = [v for ln, pos in self.entrances for v in (ln, pos)]
+        g_seg = N_HEADER + nl
+        g_off = g_seg + seg.size
+        header = [0.0] * N_HEADER
+        header[G_LANES], header[G_WIDTH] = nl, width
+        header[G_N_OFF], header[G_N_ENTR] = len(self.offramps), len(self.entrances)
+        header[G_SEG], header[G_OFF], header[G_ENTR] = g_seg, g_off, g_off + len(off)
+        header[G_BLK_LANE], header[G_BLK_POS] = blk
+        return np.concatenate([header, n_seg, seg.ravel(), off, entr]).astype(np.float64)
