@@ -61,10 +61,15 @@ BOUNDSCHECK_TESTS := tests/test_properties.py \
 	tests/test_sumo.py::test_failures_for_routed_vehicles_that_cannot_reach_lane_0 \
 	"tests/test_reference_corridor.py::test_engine_equals_reference_on_corridor_roads[corridor-realistic-0.3]"
 
+# the suite runs on TEST_WORKERS processes (pytest-xdist; at most 4: each compiles what its
+# test files need and holds about 1.5 GB), whole test files per worker (module fixtures once)
+TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo $$n)
+PYTEST_PARALLEL := -n $(TEST_WORKERS) --dist loadfile
+
 test: $(VENV)/.installed-dev browser
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(PYTEST_PARALLEL)
 	NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=$(BOUNDSCHECK_CACHE) $(BIN)/python -m pytest -q \
-		$(BOUNDSCHECK_TESTS)
+		$(PYTEST_PARALLEL) $(BOUNDSCHECK_TESTS)
 
 bench: $(VENV)/.installed-dev
 	$(BIN)/python -m benchmarks.engine_throughput
