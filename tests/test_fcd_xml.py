@@ -109,3 +109,50 @@ def test_sumo_lane_positions_add_up_to_the_road_position(length, share, pos):
     assert list(lanes) == ["main2_0" if s else "main_0" for s in second]
     assert np.allclose(on_edge + np.where(second, share * length, 0.0), x)
     assert np.all(on_edge >= 0.0)
+
+
+def test_sumo_lanes_on_corridor_roads_by_hand():
+    """The on-ramp road's edges are main [0, 800) with lanes 1-3, main2 [800, 1050) with
+    the acceleration lane 0 too, main3 from 1050 m; the lane-closure road's lane 0 is
+    closed over [1200, 1600) (main2 holds lanes 1-2): SUMO's index is neolane's lane
+    minus the edge's lowest lane."""
+    from neolane import scenarios
+    from neolane.io import lane_y, sumo_lanes
+
+    onramp = scenarios.build("onramp")
+    lanes, on_edge = sumo_lanes(onramp, np.array([1, 0, 3, 3]), np.array([100.0, 900.0, 900.0,
+                                                                         1500.0]))
+    assert list(lanes) == ["main_0", "main2_0", "main2_3", "main3_2"]
+    assert np.allclose(on_edge, [100.0, 100.0, 100.0, 450.0])
+    assert np.allclose(lane_y(onramp, np.array([0, 3])), [-3.5 * 3.2, -0.5 * 3.2])
+    closure = scenarios.build("lane-closure")
+    lanes, on_edge = sumo_lanes(closure, np.array([0, 2, 1, 0]), np.array([1199.0, 1300.0,
+                                                                          1300.0, 1700.0]))
+    assert list(lanes) == ["main_0", "main2_1", "main2_0", "main3_0"]
+    assert np.allclose(on_edge, [1199.0, 100.0, 100.0, 100.0])
+
+
+@pytest.mark.parametrize("scenario", ["onramp", "lane-closure"])
+def test_sumo_lanes_lie_on_the_networks_lanes_on_corridor_roads(scenario):
+    """Every lane and position where the road's geometry has a lane maps to a lane of the
+    SUMO backend's network on that road, at its y, within its edge's length."""
+    from neolane import scenarios
+    from neolane.backends.sumo_network import build_network
+    from neolane.io import lane_y, sumo_lanes
+    from neolane.settings import ParamError
+    from neolane.settings.geometry import Geometry
+
+    spec = scenarios.build(scenario)
+    geo = Geometry.of(spec)
+    try:
+        net = sumolib.net.readNet(str(build_network(spec)))
+    except ParamError as e:
+        pytest.skip(str(e))
+    pts = [(ln, x) for ln in range(geo.n_lanes) for x in np.arange(5.0, geo.length, 50.0)
+           if geo.exists(ln, x)]
+    lane, x = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+    ids, on_edge = sumo_lanes(spec, lane, x)
+    for sid, pos, y in zip(ids, on_edge, lane_y(spec, lane)):
+        sumo_lane = net.getLane(sid)
+        assert 0.0 <= pos <= sumo_lane.getLength() + 1e-6
+        assert sumo_lane.getShape()[0][1] == pytest.approx(y, abs=1e-3)

@@ -56,11 +56,11 @@ def test_network_has_the_geometrys_lanes(road):
     between open ones kept, disallowed), the lengths summing to the road's; each main
     lane connected to itself on the next edge, a lane that ends connected nowhere, each
     off-ramp fed by its lane."""
-    from neolane.backends import sumo_network as net
+    from neolane import sumo_names as names
 
     spec = ROADS[road]()
     geo = Geometry.of(spec)
-    lay = net.layout(geo)
+    lay = names.layout(geo)
     root = ET.parse(_network(spec)).getroot()
     edges = {e.get("id"): e for e in root.iter("edge") if e.get("function") != "internal"}
     assert sum(float(edges[e.id].find("lane").get("length")) for e in lay.main) == \
@@ -92,13 +92,13 @@ def test_network_has_the_geometrys_lanes(road):
 
 def test_the_papers_road_keeps_its_edges():
     from neolane import scenarios
-    from neolane.backends import sumo_network as net
-    from neolane.sumo_names import main_edges
+    from neolane.sumo_names import road_layout
 
     for name in ("mandatory", "discretionary"):
         spec = scenarios.build(name)
-        lay = net.road_layout(spec)
-        assert [(e.id, e.start) for e in lay.main] == main_edges(spec)
+        lay = road_layout(spec)
+        edges = [("main", 0.0)] + ([("main2", spec.road.ramp_pos)] if name == "mandatory" else [])
+        assert [(e.id, e.start) for e in lay.main] == edges
         assert all(e.lane0 == 0 and e.n_lanes == 3 and not e.closed for e in lay.main)
         assert [r[0] for r in lay.offramps] == (["ramp"] if name == "mandatory" else [])
 

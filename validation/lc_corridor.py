@@ -314,10 +314,10 @@ def measure(fcd: dict, lane_changes: dict, arrivals, spec, t_end: float,
 def wrong_exits(exits: dict, arrivals, spec) -> int:
     """SUMO vehicles that left the network on an edge other than their route's last: a
     routed arrival on its off-ramp's edge, the others at the road end."""
-    from neolane.backends import sumo_network as net
+    from neolane import sumo_names as names
     from neolane.codes import RAMP
 
-    lay = net.road_layout(spec)
+    lay = names.road_layout(spec)
     bad = 0
     for vid, edge in exits.items():
         if vid == 0:

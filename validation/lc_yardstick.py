@@ -24,7 +24,7 @@ and 1400 veh/h/lane (docs/lane_changes.md), so only ``desired`` compares the sam
 ``--fcd-output`` (every step) and ``--lanechange-output`` are written to a temporary
 directory and parsed with ``xml.etree.ElementTree.iterparse``; positions along
 the main road are the lane positions plus the edge offsets of
-``backends.sumo_network.Layout.lane_offsets`` (rows on a ramp edge are dropped: the
+``sumo_names.Layout.lane_offsets`` (rows on a ramp edge are dropped: the
 vehicle has left the highway). The corridor roads (on-ramps, off-ramps, closures) are
 measured by ``validation.lc_corridor`` with the same SUMO run (:func:`sumo_native`).
 
@@ -253,12 +253,12 @@ def write_vehicles(spec, arrivals, t_end: float, path: Path, depart_speed: str =
     the others' at the road end; with idm.v0_spread > 0 its speedFactor = its desired
     speed / v0, the engine's own driver). The incident vehicle drives from its position
     to the road end. Returns the number of arrivals written."""
-    from neolane.backends import sumo_network as net
+    from neolane import sumo_names as names
     from neolane.codes import RAMP
     from neolane.settings.geometry import Geometry
 
     geo = Geometry.of(spec)
-    lay = net.layout(geo)
+    lay = names.layout(geo)
     inc = spec.incident
     starts = [pos for _, pos in geo.entrances] + ([inc.pos] if inc.kind != "none" else [])
     routes = route_ids(lay, geo, starts)
@@ -398,6 +398,7 @@ def sumo_native(spec, seed: int, t_end: float, keep_dir: Path | None = None,
     depart_speed: SUMO's departSpeed of the arrivals (default "max", the yardstick's; see
     ``--depart-speed``). fcd_period: FCD every this many seconds [s] (default: every
     step)."""
+    from neolane import sumo_names as names
     from neolane.arrivals import schedule
     from neolane.backends import sumo_network as net
     from neolane.backends.sumo import sumo_binary, types_file
@@ -432,7 +433,7 @@ def sumo_native(spec, seed: int, t_end: float, keep_dir: Path | None = None,
         wall = time.time() - t0
         if res.returncode != 0:
             raise RuntimeError(f"sumo failed ({res.returncode}): {res.stderr.strip()[-2000:]}")
-        offsets = net.road_layout(spec).lane_offsets()
+        offsets = names.road_layout(spec).lane_offsets()
         lane_changes, reasons = read_lane_changes(lcs, offsets)
         return {"fcd": read_fcd(fcd, offsets), "lane_changes": lane_changes,
                 "reasons": reasons, "stats": read_statistics(stats),

@@ -12,7 +12,8 @@ from neolane.engine import Recording
 from neolane.errors import OutputError
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, REASONS
 from neolane.settings import ParamError, RunSpec
-from neolane.sumo_names import LANE_WIDTH, main_edges
+from neolane.settings.geometry import Geometry
+from neolane.sumo_names import LANE_WIDTH, road_layout
 
 CLASS_LABELS = ("human", "cav", "incident")
 ROUTE_LABELS = ("main", "ramp", "failed")
@@ -75,20 +76,24 @@ def write_table(path: str | Path, table: dict) -> None:
 # -- SUMO XML ---------------------------------------------------------------------------------
 
 def sumo_lanes(spec: RunSpec, lane: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """SUMO lane ids (``<edge>_<index>``, the edges of the SUMO backend's network,
-    neolane.sumo_names) and positions on that edge [m] of neolane lanes and positions."""
-    edges = main_edges(spec)
-    starts = np.array([x for _, x in edges])
+    """SUMO lane ids (``<edge>_<index>``: the edges of the SUMO backend's network on the
+    spec's road, neolane.sumo_names, and SUMO's index of neolane's lane there) and
+    positions on that edge [m] of neolane lanes and positions [m]."""
+    edges = road_layout(spec).main
+    starts = np.array([e.start for e in edges])
     # the edge holding each position (a position before 0 counts on the first edge)
     which = np.maximum(np.searchsorted(starts, pos, side="right") - 1, 0)
-    names = np.asarray([e for e, _ in edges], dtype=object)[which]
-    return names + "_" + np.asarray(lane).astype(str).astype(object), pos - starts[which]
+    names = np.asarray([e.id for e in edges], dtype=object)[which]
+    index = np.asarray(lane) - np.array([e.lane0 for e in edges])[which]
+    return names + "_" + index.astype(str).astype(object), pos - starts[which]
 
 
 def lane_y(spec: RunSpec, lane: np.ndarray) -> np.ndarray:
     """y [m] of lane centres in the SUMO network: the road runs along x with its left edge
-    at y = 0 and lanes of LANE_WIDTH spread to the right (lane 0, the rightmost, lowest)."""
-    return -(spec.road.n_lanes - np.asarray(lane) - 0.5) * LANE_WIDTH
+    at y = 0 and lanes of LANE_WIDTH spread to the right (lane 0, the rightmost, lowest;
+    on a road with on-ramps lane 0 is the acceleration lanes'; the full cross-section
+    also where an edge leaves a closed outer lane out)."""
+    return -(Geometry.of(spec).n_lanes - np.asarray(lane) - 0.5) * LANE_WIDTH
 
 
 def _xml_lines(path: Path, head: str, tail: str, lines) -> None:

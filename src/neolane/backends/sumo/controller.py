@@ -17,6 +17,7 @@ from neolane.layout import (
 )
 from neolane.settings import ParamError, RunSpec
 from neolane.settings.geometry import Geometry
+from neolane.sumo_names import road_layout
 
 LANE_CHANGE_MODE_NEO = 512
 """laneChangeMode of a vehicle whose lane changes our controller decides: bits 0-7 zero (no
@@ -78,7 +79,6 @@ class NeoController:
     def __init__(self, spec: RunSpec, *, main_edges=None, ramp_edge: str | None = "auto",
                  incident_id: str | None = None, classify=None, sumo=None, seed: int = 0,
                  lane_change_mode: int = LANE_CHANGE_MODE_NEO, execution: str = "changeLane"):
-        from neolane.backends.sumo_network import road_layout
 
         if execution not in ("changeLane", "moveTo"):
             raise ParamError(f"execution: must be 'changeLane' or 'moveTo', got {execution!r}")

@@ -25,6 +25,7 @@ from neolane.layout import (
 )
 from neolane.settings import ParamError, RunSpec
 from neolane.settings.geometry import Geometry
+from neolane.sumo_names import road_layout
 
 INF = math.inf
 
@@ -59,7 +60,6 @@ THROUGH = "through"
 def entrance_routes(spec: RunSpec) -> list[tuple[str, list[str]]]:
     """(route id, edges) per entrance of the road (Geometry.entrances): :data:`THROUGH`
     at x = 0, ``onramp1``, ``onramp2``, ... from each on-ramp's edge to the road end."""
-    from neolane.backends.sumo_network import road_layout
 
     lay = road_layout(spec)
     routes, k = [], 0
@@ -79,7 +79,6 @@ def types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Pat
     the spec has one (slow: maxSpeed = its speed), the route "through" along the main
     road, one from each on-ramp (:func:`entrance_routes`) and, for an incident vehicle
     downstream of the first edge, "incident" from its edge (:func:`vtype_xml`)."""
-    from neolane.backends.sumo_network import road_layout
 
     inc = spec.incident
     cap = spec.idm.v0_max
@@ -164,7 +163,6 @@ in :func:`run_one`."""
 def incident_route(spec: RunSpec) -> str:
     """The route id of the incident vehicle: :data:`THROUGH` when it starts on the first
     main edge, else :data:`INCIDENT_ID` (from its edge)."""
-    from neolane.backends.sumo_network import road_layout
 
     return THROUGH if road_layout(spec).edge_at(spec.incident.pos) == 0 else INCIDENT_ID
 
@@ -178,7 +176,6 @@ def _entrances(spec: RunSpec) -> list[tuple]:
     """Per entrance (Geometry.entrances): (the simulation's lane, pos [m], the end of that
     lane's stretch there [m] (+inf: to the road end), the SUMO route, edge id, SUMO's lane
     index there, departPos [m], whether it is an on-ramp's)."""
-    from neolane.backends.sumo_network import road_layout
 
     geo = Geometry.of(spec)
     lay = road_layout(spec)
@@ -226,7 +223,6 @@ def _engine_insertion(s, spec, p, arr, classes, queues, released, state, t_new,
 
 def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
            insertion: str = "sumo", execution: str = "changeLane") -> dict:
-    from neolane.backends.sumo_network import road_layout
 
     arr = schedule(spec, seed)
     inc = spec.incident
