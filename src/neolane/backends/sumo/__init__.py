@@ -38,9 +38,11 @@ from neolane.backends.sumo.adapter import decide_step
 from neolane.backends.sumo.controller import LANE_CHANGE_MODE_NEO, NeoController
 from neolane.backends.sumo.decisions import decide_lane_changes
 from neolane.backends.sumo.harness import (
-    INCIDENT_ID, LC_ASSERTIVE, run_one, run_sumo, types_file, vehicle_id, vtype_xml,
+    LC_ASSERTIVE, run_one, run_sumo, types_file, vehicle_id, vtype_xml,
 )
+from neolane.backends.sumo.incidents import INCIDENT_ID, incident_id
+from neolane.backends.sumo.v2x import Reception
 
 __all__ = ["run_sumo", "run_one", "NeoController", "decide_lane_changes", "decide_step",
-           "LANE_CHANGE_MODE_NEO", "LC_ASSERTIVE", "INCIDENT_ID", "import_sumo", "sumo_binary",
-           "vtype_xml", "types_file", "vehicle_id"]
+           "LANE_CHANGE_MODE_NEO", "LC_ASSERTIVE", "INCIDENT_ID", "incident_id", "Reception",
+           "import_sumo", "sumo_binary", "vtype_xml", "types_file", "vehicle_id"]

@@ -8,6 +8,7 @@ from numba import njit
 
 from neolane.accounting import end_wait
 from neolane.controller import lanes as road
+from neolane.controller import reception
 from neolane.controller.broadcast import update_broadcast
 from neolane.controller.phase import Path, lane_change_on, run_path
 from neolane.layout import SLOW_SPEED
@@ -27,7 +28,7 @@ def phase_path(p, weights) -> Path:
 
 @njit(cache=True)
 def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, step, seed,
-                bc, controlled, out_id, out_target, wish, ramp, geo, path):
+                bc, controlled, out_id, out_target, wish, ramp, geo, path, v2x, recv):
     """Lane-change requests of one step.
 
     p: the run record (controller.record.pack_run); weights: the per-class matrix; use_bc:
@@ -41,7 +42,13 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     in place, held between updates); wish [ids, WISH_WIDTH]: the wanted directions, since
     when and their accumulated gains (controller.phase.wish_hold), held between steps;
     geo: the road's Geometry.compiled() (None: the paper's plain road), what the engine
-    gets; path: :func:`phase_path`'s constant.
+    gets; path: :func:`phase_path`'s constant. v2x: the reception path
+    (controller.reception.pack, its blockage table holding these ids; None: the shared
+    broadcast bc); recv: its (ring, ring_k, held, held_at, ge_bad) by these ids
+    (v2x.Reception.arrays, held between steps; v2x.NO_RECEPTION on the shared path): on
+    that path the rows of every blockage and their delivery (reception.reception_step)
+    replace bc's update, and each vehicle decides with the row it holds
+    (reception.reading; bc is then scratch).
     Writes the accepted requests (id, target lane) to out_id/out_target; returns their count.
     """
     n = ids.shape[0]
@@ -70,9 +77,16 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     for ln in range(nl):
         order[ln, cnt[ln] + 1] = back
     # 1. broadcast (the engine's: invalid while id 0 is not on the road; on a corridor
-    # road without an incident vehicle, the first closure)
+    # road without an incident vehicle, the first closure); on the reception path the
+    # rows of every blockage and their delivery to each reader
+    ring, ring_k, held, held_at, ge_bad = recv
     if use_bc:
-        update_broadcast(p, order, cnt, x, v, step, seed, bc, geo)
+        if v2x is None:
+            update_broadcast(p, order, cnt, x, v, step, seed, bc, geo)
+        else:
+            reception.reception_step(p, v2x, ring, ring_k, held, held_at, ge_bad, order, cnt,
+                                     x, v, cls, step, seed)
+    rx = reception.reading(p, v2x, held, held_at)  # None on the shared path
     # 2. the engine's lane-change phase (decisions, then application with re-check)
     want = np.zeros(cap, np.int64)
     cands = np.empty(n, np.int64)
@@ -83,7 +97,7 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
     n_out = lane_change_on(path, p, weights, order, cnt, x, v, v0, lane, cls, route, next_lc,
                            controlled, t, bc, want, cands, out_id, out_from, out_reason,
                            advice, wish, np.zeros(0, np.int64), road.ramps(geo, ramp), geo,
-                           None)  # the shared broadcast (beyond_shared_broadcast is refused)
+                           rx)
     for c in range(n_out):
         out_target[c] = lane[out_id[c]]
     return n_out

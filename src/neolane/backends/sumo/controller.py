@@ -9,8 +9,10 @@ import numpy as np
 from neolane.accounting import add_failure, fails, lane_change
 from neolane.backends.sumo.access import import_sumo
 from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step, phase_path
+from neolane.backends.sumo.v2x import NO_RECEPTION, Reception
 from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, empty_broadcast
-from neolane.controller.record import pack_run, pack_weights
+from neolane.controller.record import pack_weights
+from neolane.engine import run_record
 from neolane.layout import (
     CAV, EXITED_RAMP, FAILED, FAILURES, HUMAN, INCIDENT, LANE_CHANGES, MAIN, N_METRICS,
     N_PER_CLASS, RAMP,
@@ -48,8 +50,14 @@ class NeoController:
     simulation lane SUMO's lane 0 is (``Layout.lane_offsets``: on a road with on-ramps
     the acceleration lane is lane 0 and the main lanes 1..n_lanes). ramp_edge: the
     off-ramp edge ("auto": the network's off-ramp edges, one per off-ramp of the
-    geometry; None: no ramp). incident_id: the SUMO id of the incident vehicle (for the
-    broadcast; its lane changes are switched off). classify(vid) -> (cls, routed) or (cls,
+    geometry; None: no ramp). incident_id: the SUMO id of the incident vehicle, or the ids
+    of every incident vehicle of spec.incident.all in that order (for the broadcast: none
+    without them; their lane changes are switched off; :meth:`remove` takes one off the
+    road at its end). ids(vid) -> int: the controller's id of a SUMO vehicle (unique;
+    the first incident vehicle's 0), e.g. the engine's ids (:func:`harness.run_one`:
+    arrival k is k + 1, so that the V2X reception draws are the engine's); default:
+    incident vehicle k is k, the others numbered in the order they depart.
+    classify(vid) -> (cls, routed) or (cls,
     routed, ramp) or None: the class (``codes.HUMAN`` / ``codes.CAV``) of a new vehicle,
     whether it is routed to an off-ramp and which (an index of Geometry.offramps, default
     0); None leaves the vehicle to SUMO (it is still seen as a neighbour). The default:
@@ -63,7 +71,11 @@ class NeoController:
     The decisions are the engine's on the same geometry (Geometry.compiled(): lane-end
     obstacles, changes only into lanes that exist at x, each routed vehicle's own
     off-ramp, the closure as the broadcast's blockage on a road without an incident
-    vehicle). Routed vehicles: a routed vehicle that is not in its off-ramp's lane q_k at
+    vehicle) and the same broadcast: the shared one (``broadcast``) or, on the reception
+    path (several blockages or a V2X reception other than ideal:
+    controller.reception.needed), each vehicle's own held rows (``reception``, a
+    v2x.Reception: latency, loss, range, max_age, the sidelink PRR, every incident vehicle
+    and closure a row of the blockage table, the engine's compiled helpers). Routed vehicles: a routed vehicle that is not in its off-ramp's lane q_k at
     r_k - fail_offset has failed (``failed`` counts it) and, when its route ends on the
     off-ramp, is sent to the end of the main road (``setRoute``); a routed vehicle in q_k
     there is committed and, when its route does not already end on its off-ramp, sent to
@@ -77,8 +89,9 @@ class NeoController:
     """
 
     def __init__(self, spec: RunSpec, *, main_edges=None, ramp_edge: str | None = "auto",
-                 incident_id: str | None = None, classify=None, sumo=None, seed: int = 0,
-                 lane_change_mode: int = LANE_CHANGE_MODE_NEO, execution: str = "changeLane"):
+                 incident_id=None, classify=None, sumo=None, seed: int = 0,
+                 lane_change_mode: int = LANE_CHANGE_MODE_NEO, execution: str = "changeLane",
+                 ids=None):
 
         if execution not in ("changeLane", "moveTo"):
             raise ParamError(f"execution: must be 'changeLane' or 'moveTo', got {execution!r}")
@@ -114,21 +127,29 @@ class NeoController:
             self.ramp_edges = {} if ramp_edge is None else {ramp_edge: 0}
         # per off-ramp: (its position r_k [m], the lane q_k it is reached from)
         self.offramps = [(pos, lane) for pos, lane, _ in self.geometry.offramps]
-        self.incident_id = incident_id
+        self.incident_ids = ((incident_id,) if isinstance(incident_id, str)
+                             else tuple(incident_id or ()))
+        n_inc = len(spec.incident.all)
+        if self.incident_ids and len(self.incident_ids) != n_inc:
+            raise ParamError(f"incident_id: the spec has {n_inc} incident vehicles "
+                             f"(incident.all), got {len(self.incident_ids)} SUMO ids")
+        self.incident_id = self.incident_ids[0] if self.incident_ids else None
         self.classify = classify or self._default_classify
         self.seed = int(seed)
         self.lane_change_mode = int(lane_change_mode)
-        self.p = pack_run(spec)[()]
+        self.p = run_record(spec)
         self.weights = pack_weights(spec)
         self.path = phase_path(self.p, self.weights)
-        # the broadcast's blockage: the incident vehicle, or (kind none) the first closure
-        self.use_bc = spec.reads_broadcast and (incident_id is not None
-                                                or spec.incident.kind == "none")
+        # the broadcast's blockages: the incident vehicles (their ids needed), the closures
+        self.use_bc = spec.reads_broadcast and (bool(self.incident_ids) or n_inc == 0)
         self.bc = empty_broadcast(self.geometry.n_lanes)
         self.dt = float(spec.sim.dt)
-        # per-vehicle state, indexed by an internal id (0: the incident vehicle)
+        # per-vehicle state, indexed by an internal id (0: the first incident vehicle)
+        self._ids = ids
+        self._next_id = max(1, len(self.incident_ids))
         self.index: dict[str, int] = {}
-        self.names: list[str] = ["" if incident_id is None else incident_id]
+        self.names: list[str] = [""]  # by id ("": none)
+        self.reception = None
         self._cap = 64
         self.cls = np.full(self._cap, -1, np.int64)
         self.route = np.zeros(self._cap, np.int64)
@@ -142,8 +163,14 @@ class NeoController:
         self.last_lc = np.zeros(self._cap)  # the time of the last change [s]
         self.done = np.zeros(self._cap, np.bool_)  # left the main road (ramp) or arrived
         self.waited = np.zeros(self._cap, np.int64)  # lane-end causes waited at (end_wait)
-        if incident_id is not None:
-            self.cls[0] = INCIDENT  # registered in index as 0 when it departs
+        self._incident_index = {vid: self._new_id(vid, k)
+                                for k, vid in enumerate(self.incident_ids)}
+        if self.incident_ids and self._incident_index[self.incident_id] != 0:
+            raise ParamError("ids: the first incident vehicle's id must be 0")
+        for i in self._incident_index.values():
+            self.cls[i] = INCIDENT  # registered in index when it departs
+        self.reception = (Reception.of(spec, self.p, self._cap, list(self._incident_index.values()))
+                          if self.use_bc else None)
         self.metrics = np.zeros(N_METRICS)
         self.requests = 0
         self.lane_change_log: list[tuple] = []  # (time, id, from, to, x)
@@ -196,7 +223,24 @@ class NeoController:
         wish = np.zeros((cap, WISH_WIDTH))
         wish[: self._cap] = self.wish
         self.wish = wish
+        if self.reception is not None:
+            self.reception.grow(cap)
         self._cap = cap
+
+    def _new_id(self, vid: str, k: int | None = None) -> int:
+        """The id of a new vehicle (``ids``; without: k for incident vehicle k, else the
+        next free one), its arrays grown to hold it."""
+        if self._ids is not None:
+            i = int(self._ids(vid))
+        elif k is not None:
+            i = k
+        else:
+            i = self._next_id
+            self._next_id += 1
+        self._grow(i)
+        self.names.extend([""] * (i + 1 - len(self.names)))
+        self.names[i] = vid
+        return i
 
     def add_vehicle(self, vid: str, cls: int | None = None, routed: bool = False,
                     to_ramp: bool | None = None, ramp: int = 0) -> int:
@@ -208,13 +252,12 @@ class NeoController:
         if vid in self.index:
             return self.index[vid]
         s.vehicle.subscribe(vid, self._vars)
-        if vid == self.incident_id:
-            self.index[vid] = 0
+        i = self._incident_index.get(vid)
+        if i is not None:
+            self.index[vid] = i
             s.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE_NONE)
-            return 0
-        i = len(self.names)
-        self._grow(i)
-        self.names.append(vid)
+            return i
+        i = self._new_id(vid)
         self.index[vid] = i
         if cls is None:
             self.cls[i] = HUMAN
@@ -249,7 +292,7 @@ class NeoController:
         for vid in self.departed:
             if vid in index:
                 continue
-            kind = None if vid == self.incident_id else self.classify(vid)
+            kind = None if vid in self._incident_index else self.classify(vid)
             if kind is None:
                 self.add_vehicle(vid)
             else:
@@ -272,7 +315,7 @@ class NeoController:
             on = edges.get(road)
             if on is None:
                 k = ramps.get(road)
-                if k is not None and i != 0:
+                if k is not None and self.cls[i] != INCIDENT:
                     self.done[i] = True
                     self.exit_ramps[vid] = k
                     if self.route[i] == RAMP and self.controlled[i]:
@@ -300,7 +343,7 @@ class NeoController:
         prev = self.last_lane[ids]
         for j in np.nonzero((prev >= 0) & (prev != lanes))[0]:
             i = ids[j]
-            if i == 0 or not self.controlled[i]:
+            if not self.controlled[i]:
                 continue
             lane_change(self.metrics, self.cls[i], i, t, xs[j], lanes[j], prev[j],
                         self.last_from, self.last_lc)
@@ -376,10 +419,12 @@ class NeoController:
         if self._out_id.shape[0] < n:
             self._out_id = np.zeros(2 * n + 16, np.int64)
             self._out_target = np.zeros(2 * n + 16, np.int64)
+        rx = self.reception
         n_out = decide_step(self.p, self.weights, self.use_bc, ids, lanes, xs, vs, self.cls,
                             self.route, self.next_lc, t, step, self.seed, self.bc,
                             self.controlled, self._out_id, self._out_target, self.wish,
-                            self.ramp, self.geo, self.path)
+                            self.ramp, self.geo, self.path, None if rx is None else rx.v2x,
+                            NO_RECEPTION if rx is None else rx.arrays)
         if n_out:
             pos = {int(i): j for j, i in enumerate(ids)}
         for c in range(n_out):
@@ -408,7 +453,22 @@ class NeoController:
         self.observe(t)
         return self.decide(t)
 
+    def remove(self, vid: str) -> None:
+        """Take vehicle vid off the road, or out of SUMO's insertion queue, now
+        (``vehicle.remove``; an incident vehicle at its end): it is no longer observed,
+        nor counted as arrived."""
+        i = self.index.get(vid)
+        if i is not None:
+            self.sumo.vehicle.unsubscribe(vid)  # libsumo fails on a removed one's
+        self.sumo.vehicle.remove(vid)
+        if i is None:  # not seen yet (waiting to appear, or departed in the last step)
+            i = self._incident_index.get(vid)
+            i = self._new_id(vid) if i is None else i
+            self.index[vid] = i
+        self.done[i] = True
+
     def broadcast(self) -> dict:
-        """The current broadcast: valid, x_h, x_t [m], v_avg per lane [m/s]."""
+        """The current shared broadcast: valid, x_h, x_t [m], v_avg per lane [m/s] (on the
+        reception path: scratch; see ``reception``: v2x.Reception.rows, held_rows)."""
         return {"valid": bool(self.bc[BC_VALID]), "x_head": float(self.bc[BC_HEAD]),
                 "x_tail": float(self.bc[BC_TAIL]), "v_avg": self.bc[BC_SPEEDS:].tolist()}

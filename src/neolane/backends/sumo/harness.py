@@ -1,7 +1,8 @@
 """The engine's runs inside SUMO: :func:`run_sumo` and :func:`run_one` (the same arrivals,
-the insertion at each entrance, the vehicle types and the metric columns, by
-neolane.accounting's rules), on the paper's road and on corridor roads
-(settings.geometry: on-ramps, off-ramps, closures)."""
+the insertion at each entrance, the vehicle types, the incident vehicles (backends.sumo.
+incidents: several, with a lifetime) and the metric columns, by neolane.accounting's
+rules), on the paper's road and on corridor roads (settings.geometry: on-ramps,
+off-ramps, closures)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,9 @@ from neolane.arrivals import schedule
 from neolane.backends.sumo.access import import_sumo, sumo_binary
 from neolane.backends.sumo.adapter import end_waits
 from neolane.backends.sumo.controller import NeoController
+from neolane.backends.sumo.incidents import (
+    INCIDENT_ID, ends, incident_ids, remove_ended, route_lines,
+)
 from neolane.layout import (
     CAV, END_ZONE, EXITED_END, GUARD, HUMAN, MAIN, N_METRICS, N_PER_CLASS, RAMP, SLOW_SPEED,
 )
@@ -75,26 +79,21 @@ def entrance_routes(spec: RunSpec) -> list[tuple[str, list[str]]]:
 def types_file(spec: RunSpec, directory: Path, lc_assertive: float = 1.0) -> Path:
     """``directory/types.rou.xml``: the vTypes "human" and "cav" (lcAssertive
     ``lc_assertive``; with idm.v0_spread > 0 their maxSpeed is the largest desired speed,
-    v0 (1 + 2 v0_spread), so that a vehicle's speedFactor sets its own), "incident" when
-    the spec has one (slow: maxSpeed = its speed), the route "through" along the main
-    road, one from each on-ramp (:func:`entrance_routes`) and, for an incident vehicle
-    downstream of the first edge, "incident" from its edge (:func:`vtype_xml`)."""
+    v0 (1 + 2 v0_spread), so that a vehicle's speedFactor sets its own), the route
+    "through" along the main road, one from each on-ramp (:func:`entrance_routes`), and
+    the incident vehicles of spec.incident.all with their vTypes and routes
+    (backends.sumo.incidents.route_lines; :func:`vtype_xml`)."""
 
-    inc = spec.incident
     cap = spec.idm.v0_max
     lines = ["<routes>",
              vtype_xml(spec, "human", spec.idm.v0, lc_assertive=lc_assertive, speed_cap=cap),
              vtype_xml(spec, "cav", spec.idm.v0, lc_assertive=lc_assertive, speed_cap=cap)]
-    if inc.kind == "slow":
-        lines.append(vtype_xml(spec, "incident", inc.speed))
-    elif inc.kind == "stopped":
-        lines.append(vtype_xml(spec, "incident", spec.idm.v0))
     routes = dict(entrance_routes(spec))
     routes[THROUGH] = road_layout(spec).route(0.0)
-    if inc.kind != "none" and incident_route(spec) != THROUGH:
-        routes[INCIDENT_ID] = road_layout(spec).route(inc.pos)
     lines += [f'    <route id="{rid}" edges="{" ".join(edges)}"/>'
               for rid, edges in routes.items()]
+    defs, vehicles = route_lines(spec, vtype_xml, THROUGH)
+    lines += defs + vehicles
     lines.append("</routes>")
     path = directory / "types.rou.xml"
     path.write_text("\n".join(lines) + "\n")
@@ -120,11 +119,13 @@ def run_one(spec: RunSpec, seed: int, *, record: bool = False,
     Returns {"metrics": raw row [N_METRICS], "controller": the NeoController,
     "inserted": list of (id, time of the state it first appears in, lane (the
     simulation's), class, route),
-    "incident_positions": list of x [m] and "fcd": list of (t, id, lane, x, v) rows (both
-    when ``record``), "arrivals": the schedule}."""
-    if spec.beyond_shared_broadcast:
-        raise ParamError(f"backend sumo: does not simulate {spec.beyond_shared_broadcast} "
-                         "yet (the engine and the reference stepper do)")
+    "incident_positions": list of x [m] of the first incident vehicle and "fcd": list of
+    (t, id, lane, x, v) rows, incident vehicles while on the road (both when ``record``),
+    "arrivals": the schedule}.
+    Incidents with a lifetime and several incidents: backends.sumo.incidents; the V2X
+    reception: :class:`NeoController` with the engine's vehicle ids (arrival k: k + 1,
+    incident vehicle k of spec.incident.all: 0, then n_arrivals + k), so the reception
+    draws are the engine's."""
     from neolane.backends import sumo_network as net
 
     s = import_sumo()
@@ -153,18 +154,6 @@ def run_one(spec: RunSpec, seed: int, *, record: bool = False,
             s.close()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-
-
-INCIDENT_ID = "incident"
-"""SUMO id (and vType, and route where it is not :data:`THROUGH`) of the incident vehicle
-in :func:`run_one`."""
-
-
-def incident_route(spec: RunSpec) -> str:
-    """The route id of the incident vehicle: :data:`THROUGH` when it starts on the first
-    main edge, else :data:`INCIDENT_ID` (from its edge)."""
-
-    return THROUGH if road_layout(spec).edge_at(spec.incident.pos) == 0 else INCIDENT_ID
 
 
 def vehicle_id(k: int) -> str:
@@ -225,20 +214,12 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
            insertion: str = "sumo", execution: str = "changeLane") -> dict:
 
     arr = schedule(spec, seed)
-    inc = spec.incident
     dt = spec.sim.dt
     entrances = _entrances(spec)
-    if inc.kind != "none":
-        lay = road_layout(spec)
-        e = lay.main[lay.edge_at(inc.pos)]
-        pos = inc.pos - e.start
-        speed = 0.0 if inc.kind == "stopped" else inc.speed
-        s.vehicle.add(INCIDENT_ID, incident_route(spec), typeID="incident", depart="0",
-                      departLane=str(inc.lane - e.lane0), departPos=repr(pos),
-                      departSpeed=repr(speed))
-        if inc.kind == "stopped":
-            s.vehicle.setStop(INCIDENT_ID, e.id, pos=pos, laneIndex=inc.lane - e.lane0,
-                              duration=1e9, startPos=max(0.0, pos - 1.0))
+    # the engine's ids: arrival k is k + 1, incident vehicle k 0, then n_arrivals + k
+    incidents = {vid: 0 if k == 0 else len(arr) + k
+                 for k, vid in enumerate(incident_ids(spec))}
+    pending = ends(spec)  # incident vehicles to remove at their end
     classes = {}
     for k in range(len(arr)):
         vid = vehicle_id(k)
@@ -254,9 +235,10 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
     queues = (np.zeros((ne, len(arr)), np.int64), np.zeros(ne, np.int64),
               np.zeros(ne, np.int64), np.full(len(arr) + 1, spec.idm.v0))
     released = 0
-    ctl = NeoController(spec, incident_id=INCIDENT_ID if inc.kind != "none" else None,
+    ctl = NeoController(spec, incident_id=list(incidents),
                         classify=lambda vid: classes[vid][:3], sumo=s, seed=seed,
-                        execution=execution)
+                        execution=execution,
+                        ids=lambda vid: incidents[vid] if vid in incidents else int(vid[1:]))
     out = ctl.metrics  # the controller counts its columns there, the harness the others
     inserted, incident_positions, fcd = [], [], []
     v0 = spec.idm.v0
@@ -268,13 +250,14 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
     for k in range(steps + 1):
         t = k * dt  # the state after the step that ended at t
         collisions += s.simulation.getCollidingVehiclesNumber()
+        remove_ended(ctl, pending, t)
         ids, lanes, xs, vs = ctl.observe(t)
-        for vid in ctl.arrived:  # at the road end (or the incident vehicle)
+        for vid in ctl.arrived:  # at the road end (or an incident vehicle)
             if vid == INCIDENT_ID:
                 incident_exited = True
-            else:
+            elif vid not in incidents:
                 out[classes[vid][0] * N_PER_CLASS + EXITED_END] += 1.0
-        departed = [v for v in ctl.departed if v != INCIDENT_ID]
+        departed = [v for v in ctl.departed if v not in incidents]
         pos = {int(i): j for j, i in enumerate(ids)}
         new = np.zeros(0, np.int64)
         if departed:
@@ -292,7 +275,7 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
             for jj in range(ids.shape[0]):
                 fcd.append((t, ctl.names[ids[jj]], int(lanes[jj]), float(xs[jj]),
                             float(vs[jj])))
-            if 0 in pos and inc.kind != "none":
+            if 0 in pos and incidents:
                 incident_positions.append(float(xs[pos[0]]))
         if incident_exited and spec.sim.stop_when_incident_exits:
             t_end = t
@@ -312,8 +295,8 @@ def _drive(s, spec: RunSpec, seed: int, steps: int, record: bool,
 
 def _step_sums(out, ctl, ids, lanes, xs, vs, new) -> None:
     """The sums of the step that just ended, over every vehicle on the main road except
-    the incident vehicle and the vehicles inserted in that step (the incident vehicle, id
-    0, is never controlled): speeds (accounting.vehicle_steps, add_distance: its speeds
+    the incident vehicles and the vehicles inserted in that step (incident vehicles are
+    never controlled): speeds (accounting.vehicle_steps, add_distance: its speeds
     times dt) and, on a corridor road, the lane-end waits (adapter.end_waits)."""
     cls = ctl.cls[ids]
     keep = ctl.controlled[ids] == 1
