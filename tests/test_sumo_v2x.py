@@ -23,7 +23,7 @@ from neolane.codes import CAV, HUMAN, INCIDENT, MAIN
 from neolane.controller.broadcast import BC_TAIL, BC_VALID, empty_broadcast
 from neolane.engine import run_record, simulate
 from neolane.metrics import run_metrics
-from neolane.settings import drivers
+from neolane.settings import ParamError, drivers
 from neolane.settings.spec import ExtraIncident
 
 POS = 1500.0
@@ -68,6 +68,29 @@ def test_reception_range_at_the_decision():
     assert held[2, 0, BC_TAIL] == POS - 10.0
     assert held_at[3, 0] == -1 and held_at[1, 0] == -1 and held_at[4, 0] == -1
     assert rx.held_rows(2, 0)[0]["usable"] and rx.held_rows(3, 0) == [None]
+
+
+def test_ideal_reception_forced_equals_the_shared_broadcast():
+    """One incident, ideal reception forced onto the reception path (Reception.of(...,
+    force=True)): the same decisions as with the shared broadcast over a few update steps,
+    and every reading CAV holds the shared vector."""
+    spec = _spec()
+    rows = [(0, POS, 0.0, INCIDENT), (0, POS - 10.0, 0.0, HUMAN), (0, POS - 80.0, 15.0, CAV),
+            (1, POS - 150.0, 20.0, CAV), (0, POS - 400.0, 20.0, CAV), (2, 600.0, 20.0, CAV)]
+    n = len(rows)
+    shared = empty_broadcast(spec.road.n_lanes)
+    rx = sb.Reception.of(spec, run_record(spec), n, force=True)
+    for step in (0, 4, 8):
+        args = (spec, list(range(n)), [r[0] for r in rows], [r[1] for r in rows],
+                [r[2] for r in rows], [r[3] for r in rows], [MAIN] * n, [0.0] * n)
+        kw = dict(t=step * spec.sim.dt, step=step, seed=5)
+        a = sb.decide_lane_changes(*args, broadcast=shared, **kw)
+        b = sb.decide_lane_changes(*args, broadcast=empty_broadcast(spec.road.n_lanes),
+                                   reception=rx, **kw)
+        assert a == b
+        held, held_at = rx.arrays[2], rx.arrays[3]
+        for i in (2, 3, 4, 5):
+            assert held_at[i, 0] == step and np.array_equal(held[i, 0], shared)
 
 
 @pytest.fixture(scope="module")
@@ -149,3 +172,12 @@ def test_v2x_speed_close_to_engine():
     eng = np.mean([run_metrics(r, 3)["avg_speed_all"]
                    for r in simulate([spec] * len(seeds), seeds)])
     assert abs(sumo - eng) / eng < 0.03, (sumo, eng)
+
+
+def test_reception_path_needs_a_reception():
+    """A spec on the reception path with only a shared broadcast vector: a one-line
+    ParamError naming ``reception``."""
+    spec = _spec(detection={"loss": 0.5})
+    with pytest.raises(ParamError, match=r"^reception: the spec takes the per-vehicle"):
+        sb.decide_lane_changes(spec, [0], [0], [POS], [0.0], [INCIDENT], [MAIN], [0.0],
+                               t=0.0, broadcast=empty_broadcast(spec.road.n_lanes))

@@ -17,8 +17,13 @@ compiled lane-change phase, ``controller.phase.lane_change_phase``, called from
 :func:`decide_step`) on the state read from variable subscriptions, and
 requested with ``changeLane``; SUMO's own lane changing is off
 (:data:`LANE_CHANGE_MODE_NEO`). The broadcast is the engine's
-(``controller.broadcast.update_broadcast``) on the engine's lane layout. Acceleration noise is *not*
-reproduced (runs are noise-free; a warning is issued when ``idm.accel_noise > 0``).
+(``controller.broadcast.update_broadcast``) on the engine's lane layout; with several
+blockages or a V2X reception other than ideal, the engine's reception
+(``controller.reception``: latency, loss, bursts, range, max age, the sidelink PRR), each
+CAV deciding with its own held rows (:class:`Reception`). Incidents (every vehicle of
+``incident.all``) appear at their start where their place is free and are removed at
+their end (``incidents``). Acceleration noise is *not* reproduced (runs are noise-free; a
+warning is issued when ``idm.accel_noise > 0``).
 On a corridor road (settings.geometry: on-ramps, off-ramps, closures; the network of
 ``backends.sumo_network``) SUMO's lanes and positions are mapped to the simulation's
 (lane 0 the acceleration lane where there are on-ramps), the decisions and the broadcast
@@ -29,7 +34,9 @@ See docs/validation.md for the measured differences with the engine.
 
 One module per job: ``adapter`` (decide_step, the compiled adapter), ``controller``
 (NeoController), ``decisions`` (decide_lane_changes), ``harness`` (run_sumo, run_one, the
-insertion, the vehicle types), ``access`` (libsumo, imported lazily inside the functions,
+insertion, the vehicle types), ``incidents`` (the incident vehicles: ids, route-file
+entries, removal at their end), ``v2x`` (Reception: the per-vehicle reception state),
+``access`` (libsumo, imported lazily inside the functions,
 so importing this package needs only numpy and numba; the ``sumo`` binary).
 """
 

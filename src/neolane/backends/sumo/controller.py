@@ -75,7 +75,8 @@ class NeoController:
     path (several blockages or a V2X reception other than ideal:
     controller.reception.needed), each vehicle's own held rows (``reception``, a
     v2x.Reception: latency, loss, range, max_age, the sidelink PRR, every incident vehicle
-    and closure a row of the blockage table, the engine's compiled helpers). Routed vehicles: a routed vehicle that is not in its off-ramp's lane q_k at
+    and closure a row of the blockage table, the engine's compiled helpers).
+    Routed vehicles: a routed vehicle that is not in its off-ramp's lane q_k at
     r_k - fail_offset has failed (``failed`` counts it) and, when its route ends on the
     off-ramp, is sent to the end of the main road (``setRoute``); a routed vehicle in q_k
     there is committed and, when its route does not already end on its off-ramp, sent to
@@ -169,8 +170,9 @@ class NeoController:
             raise ParamError("ids: the first incident vehicle's id must be 0")
         for i in self._incident_index.values():
             self.cls[i] = INCIDENT  # registered in index when it departs
-        self.reception = (Reception.of(spec, self.p, self._cap, list(self._incident_index.values()))
-                          if self.use_bc else None)
+        if self.use_bc:
+            self.reception = Reception.of(spec, self.p, self._cap,
+                                          list(self._incident_index.values()))
         self.metrics = np.zeros(N_METRICS)
         self.requests = 0
         self.lane_change_log: list[tuple] = []  # (time, id, from, to, x)

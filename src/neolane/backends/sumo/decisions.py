@@ -7,10 +7,11 @@ import numpy as np
 
 from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step, phase_path
 from neolane.backends.sumo.v2x import NO_RECEPTION
+from neolane.controller import reception as rx
 from neolane.controller.broadcast import empty_broadcast
 from neolane.controller.record import pack_weights
 from neolane.engine import run_record
-from neolane.settings import RunSpec
+from neolane.settings import ParamError, RunSpec
 from neolane.settings.geometry import Geometry
 
 
@@ -34,6 +35,10 @@ def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next
     keep-right and speed-gain rules) is decided as at the first step of that wish
     (:class:`NeoController` keeps the memory between steps).
     Returns a list of (id, target lane), already re-checked front to back."""
+    if broadcast is not None and reception is None and rx.needed(spec):
+        raise ParamError("reception: the spec takes the per-vehicle reception path (several "
+                         "blockages or a V2X reception other than ideal); pass "
+                         "reception=Reception.of(spec, run_record(spec), n_ids)")
     ids = np.asarray(ids, np.int64)
     classes = np.asarray(classes, np.int64)
     n_ids = classes.shape[0]
@@ -47,6 +52,8 @@ def decide_lane_changes(spec: RunSpec, ids, lanes, xs, vs, classes, routes, next
     ramp = (np.zeros(n_ids, np.int64) if ramps is None else np.asarray(ramps, np.int64))
     weights = pack_weights(spec)
     p = run_record(spec)
+    if reception is not None:
+        reception.grow(n_ids)
     out_id = np.zeros(ids.shape[0] + 1, np.int64)
     out_t = np.zeros(ids.shape[0] + 1, np.int64)
     n = decide_step(p, weights, use_bc, ids, np.asarray(lanes, np.int64),

@@ -23,10 +23,11 @@ class Reception:
 
     :meth:`of` builds it (None on the shared path). spec: the RunSpec; p: its run
     record (the engine's: neolane.engine.run_record); v2x: reception.pack's; n_ids: the
-    ids to hold rows for (grown with :meth:`grow`); incident_ids: the controller's id of each incident vehicle of
-    spec.incident.all, in that order (the blockage table's vehicle ids; default: 0, 1,
-    ...); force (of): take the path whenever there is a blockage (reception.pack), e.g.
-    to compare an ideal reception with the shared broadcast.
+    ids to hold rows for (grown with :meth:`grow`); incident_ids: the controller's id of
+    each incident vehicle of spec.incident.all, in that order (the blockage table's
+    vehicle ids; default: 0, 1, ...); force (of): take the path whenever there is a
+    blockage (reception.pack), e.g. to compare an ideal reception with the shared
+    broadcast.
     ``arrays`` = (ring, ring_k, held, held_at, ge_bad), as reception.reception_step takes
     them: no update computed, no row held, every Gilbert-Elliott state good at the start.
     """
