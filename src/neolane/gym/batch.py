@@ -9,7 +9,9 @@ what became of the last step's actions, by the rows they answered, whose ids are
 ``b.raw`` [R, N_METRICS] (layout.py accumulators, updated each step), ``b.final``
 (the engine's raw rows of ended runs: metrics.run_metrics reads them). On a corridor road
 the batch steps with the road's compiled geometry and the arrivals' off-ramps, as the
-engine does (engine.simulate).
+engine does (engine.simulate); so it does with the engine's incident table (incidents
+with a lifetime, several incidents: engine.incidents) and the per-vehicle reception of
+the broadcast (controller.reception; reception_path).
 """
 
 from __future__ import annotations
@@ -18,9 +20,12 @@ import numba
 import numpy as np
 
 from neolane.arrivals import schedule
+from neolane.codes import CAV
+from neolane.controller import reception
 from neolane.controller.phase import OVERRIDE_FREE
-from neolane.controller.record import pack_run, pack_weights
-from neolane.engine import arrival_arrays, put_arrivals, road_key
+from neolane.controller.record import pack_weights
+from neolane.engine import arrival_arrays, put_arrivals, road_key, run_record
+from neolane.engine.incidents import incident_table
 from neolane.engine.kernel import batch_steps
 from neolane.engine.notice import GYM_SECONDS, before_call
 from neolane.gym import stepping
@@ -37,11 +42,27 @@ def check_count(name: str, value, low: int = 1, high: int = 1_000_000) -> int:
     return int(value)
 
 
+def reception_path(spec: RunSpec, n_arrivals: int) -> tuple | None:
+    """The batch's reception path (the kernel's ``v2x``) for n_arrivals arrivals: the
+    engine's (controller.reception.pack), and also where no class reads the broadcast but
+    its reception is per vehicle (a reception that is not ideal, or several blockages),
+    with the CAVs always among the readers: the agents observe what they receive. A class
+    that does not read the broadcast decides the same whatever it holds (its downstream
+    and realign terms are off), so the runs stay the engine's. None on the shared path."""
+    n_blk = reception.n_blockages(spec)
+    if n_blk == 0 or (spec.detection.ideal and n_blk == 1):
+        return None
+    blk, reads = reception.pack(spec, n_arrivals, force=True)
+    reads[CAV] = 1
+    return blk, reads
+
+
 class RunBatch:
     """n_runs runs of ``spec``, each with up to ``max_agents`` CAV agents (the first by
     arrival among the CAVs on the road; later ones keep the CAV class's model); gaps in
-    the observations are clipped to ``view`` [m]. The broadcast is always detected (the
-    observations carry it); decisions of classes that do not read it are unchanged."""
+    the observations are clipped to ``view`` [m]. The broadcast is always detected, and
+    on the reception path received by the CAVs (reception_path; the observations carry
+    it); decisions of classes that do not read it are unchanged."""
 
     def __init__(self, spec: RunSpec, n_runs: int, max_agents: int = 128, view: float = 200.0):
         from neolane.engine.kernel import batch_of, new_state
@@ -50,14 +71,11 @@ class RunBatch:
         self.max_agents = check_count("max_agents", max_agents)
         if not (isinstance(view, (int, float)) and 1.0 <= view <= 1e4):
             raise ParamError(f"view: must be a number of metres in [1, 1e4], got {view!r}")
-        if spec.beyond_shared_broadcast:
-            raise ParamError(f"gym: does not simulate {spec.beyond_shared_broadcast} yet "
-                             "(the engine and the reference stepper do)")
         self.spec = spec
         self.view = float(view)
         road = road_key(spec)
         self.geo = None if road is None else road.compiled()
-        run = pack_run(spec)
+        run = np.array(run_record(spec))
         run["use_bc"] = 1
         self.rp = np.repeat(run[None], n)
         self.cp = np.repeat(pack_weights(spec)[None], n, axis=0)
@@ -65,9 +83,13 @@ class RunBatch:
         self.arrivals = arrival_arrays(n, n_arr)
         self.arr_t, self.arr_lane, self.arr_cls, self.arr_route, self.arr_v0, self.arr_ramp = (
             self.arrivals)
+        self.incs = incident_table(spec)
+        self.v2x = reception_path(spec, n_arr)
+        cap = n_arr + (1 if self.incs is None else len(self.incs))
         self.seeds = np.zeros(n, np.int64)
-        self.state = batch_of(new_state(run[()], n_arr + 1, N_METRICS, self.geo), n)
-        self.override = np.full((n, n_arr + 1), OVERRIDE_FREE, np.int64)
+        self.state = batch_of(new_state(run[()], cap, N_METRICS, self.geo, self.incs,
+                                        self.v2x), n)
+        self.override = np.full((n, cap), OVERRIDE_FREE, np.int64)
         self.raw = np.zeros((n, N_METRICS))
         self.final = np.full((n, N_METRICS), np.nan)
         self.obs = np.zeros((n, self.max_agents, len(features(spec))), np.float32)
@@ -95,7 +117,8 @@ class RunBatch:
             put_arrivals(self.arrivals, r, schedule(self.spec, int(seeds[r])))
             self.seeds[r] = int(seeds[r])
         self._call(stepping.reset_runs, self.rp, self.arr_cls, self.arr_route, self.arr_v0,
-                   self.arr_ramp, self.seeds, self.raw, self.state, which, self.n_slots)
+                   self.arr_ramp, self.seeds, self.raw, self.state, which, self.n_slots,
+                   self.incs)
         self.final[which] = np.nan
         self.done[which] = False
         self._advance(self._keep, which)
@@ -117,7 +140,8 @@ class RunBatch:
         self.acted[which] = self.slots[which]
         self._call(stepping.step_runs, self.rp, self.cp, self.arr_t, self.arr_lane, self.seeds,
                    self.raw, self.state, self.override, actions, which, self.view, self.obs,
-                   self.slots, self.n_slots, self.outcome, done, self.geo)
+                   self.slots, self.n_slots, self.outcome, done, self.geo, self.incs,
+                   self.v2x)
         ended = done & ~self.done
         if ended.any():
             self._call(stepping.finish_runs, self.rp, self.state, self.raw, ended, self.final)
@@ -134,7 +158,7 @@ class RunBatch:
         cw[:, CAV] = class_row(cav)
         actions = np.zeros((self.n_runs, self.max_agents), np.int64)
         self._call(stepping.model_actions, self.rp, cw, self.seeds, self.state, self.slots,
-                   self.n_slots, actions, self.geo)
+                   self.n_slots, actions, self.geo, self.incs, self.v2x)
         return actions
 
     def _call(self, compiled, *args):
