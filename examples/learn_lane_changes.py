@@ -5,7 +5,8 @@ and compare the learning curve with the MOBIL and NEO policies (docs/gym.md).
         [--horizon 300] [--out docs/figures/gym_learning_curve.png]
 
 The policy is linear in the observation (numpy, no deep-learning framework): for each CAV,
-scores of left and right = w . features + b (keep scores 0), the CAV requests the best
+scores of left and right = w . features + b (keep scores 0; features: the row's first
+N_FEATURES, gym.observation.FEATURES), the CAV requests the best
 (the environment makes it only when safe). The cross-entropy method draws ``population``
 weight vectors from a Gaussian, evaluates each on the same ``seeds`` runs (common random
 numbers: one vector-env batch of population x seeds runs per generation), and refits the
@@ -55,7 +56,8 @@ def linear_actions(theta: np.ndarray, obs: np.ndarray, scale: np.ndarray) -> np.
     """Action codes [R, K] of the linear policies theta [R, N_PARAMS] (one per run)."""
     w = theta[:, :2 * N_FEATURES].reshape(-1, N_FEATURES, 2)
     b = theta[:, 2 * N_FEATURES:]
-    score = np.einsum("rkf,rfa->rka", obs / scale, w) + b[:, None, :]  # left, right
+    feats = obs[..., :N_FEATURES] / scale  # FEATURES: the row's first N_FEATURES
+    score = np.einsum("rkf,rfa->rka", feats, w) + b[:, None, :]  # left, right
     best = score.argmax(axis=2)
     return np.where(score.max(axis=2) > 0.0, best + 1, 0)
 

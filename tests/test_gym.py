@@ -1,6 +1,6 @@
 """neolane.gym: the environments step the engine's own runs (scripted policies reproduce
-its metrics bit for bit), keep safety in the engine, and follow the Gymnasium / PettingZoo
-APIs."""
+its metrics bit for bit, also with incidents that clear, several incidents and a V2X
+reception), keep safety in the engine, and follow the Gymnasium / PettingZoo APIs."""
 
 import numpy as np
 import pytest
@@ -207,7 +207,7 @@ def test_make_vec_steps_the_registered_env(mode):
                         horizon=10.0, penetration=0.5, **{"idm.T": 1.4})
     assert isinstance(envs, LaneChangeVectorEnv) == (mode != "sync")
     obs, _ = envs.reset(seed=2)
-    assert obs.shape == (3, 8, O.N_FEATURES) and envs.num_envs == 3
+    assert obs.shape == (3, 8, O.N_FEATURES + len(O.AGE)) and envs.num_envs == 3
     for _ in range(5):
         obs, reward, terminated, truncated, _ = envs.step(envs.action_space.sample())
     assert reward.shape == (3,) and not (terminated | truncated).any()
@@ -308,7 +308,7 @@ def test_corridor_roads_step_as_the_engine_bit_for_bit(scenario, model, preset, 
                                                        horizon):
     env = LaneChangeEnv(scenario, model=model, max_agents=400, preset=preset,
                         penetration=0.3, horizon=horizon)
-    assert env.observation_space.shape == (400, O.N_FEATURES + len(O.CORRIDOR))
+    assert env.observation_space.shape == (400, O.N_FEATURES + len(O.AGE) + len(O.CORRIDOR))
     got = play(env, scripted(env) if scripted else own_model(env), seed=5)
     raw = engine.simulate([env.run_spec], [5])[0]
     assert got["lane_changes_cav"] > 0 and got["entered_all"] > 0
@@ -464,7 +464,116 @@ def test_check_env_on_a_corridor_road():
     env = LaneChangeVectorEnv("onramp", num_envs=2, max_agents=16, penetration=0.5,
                               horizon=30.0)
     obs, _ = env.reset(seed=1)
-    assert obs.shape == (2, 16, O.N_FEATURES + len(O.CORRIDOR))
+    assert obs.shape == (2, 16, O.N_FEATURES + len(O.AGE) + len(O.CORRIDOR))
     for _ in range(40):
         obs, *_ = env.step(env.action_space.sample())
         assert env.single_observation_space.contains(obs[0])
+
+
+# incidents with a lifetime, several incidents, V2X reception (docs/model.md, "V2X
+# reception", "Incidents with a lifetime"; issue 25)
+
+LOSSY = {"detection.latency": 2.0, "detection.loss": 0.3}
+SECOND = {"incident.extra": [{"kind": "stopped", "lane": 2, "pos": 800.0, "start": 30.0,
+                              "end": 100.0}]}
+
+
+def v2x_spec(horizon=120.0, **settings):
+    return scenarios.build("discretionary", "stopped", model="neo", penetration=0.3,
+                           horizon=horizon, **settings)
+
+
+@pytest.mark.parametrize("settings", [
+    {"detection.profile": "sidelink"}, LOSSY, {"incident.end": 60.0}, SECOND,
+], ids=["sidelink", "latency-loss", "incident-end", "two-incidents"])
+def test_v2x_and_incidents_are_the_engine_bit_for_bit(settings):
+    spec = v2x_spec(**settings)
+    env = LaneChangeEnv(spec=spec, max_agents=400)
+    assert (env.batch.incs is not None) == ("incident.end" in settings or settings is SECOND)
+    assert (env.batch.v2x is not None) == ("incident.end" not in settings)
+    got = play(env, NEOPolicy(env), seed=7)
+    assert got["lane_changes_cav"] > 0
+    assert {k: float(v).hex() for k, v in got.items()} == hex_metrics(
+        engine.simulate([spec], [7])[0])
+
+
+def test_age_grows_by_dt_and_resets_at_a_delivery():
+    """Latency 2 s, loss 0.3: a CAV's information is D dt = 2 s old when an update reaches
+    it, and older by dt at every other step (a lost update included)."""
+    spec = v2x_spec(horizon=60.0, **LOSSY)
+    dt = spec.sim.dt
+    every, delay = round(spec.detection.period / dt), round(2.0 / dt)
+    env = LaneChangeEnv(spec=spec, max_agents=400)
+    obs, info = env.reset(seed=3)
+    cap = spec.sim.horizon
+    before, resets, kept = {}, 0, 0
+    for _ in range(round(60.0 / dt) - 1):
+        obs, *_, info = env.step(np.zeros(400, np.int64))
+        k = round(info["time"] / dt)
+        delivery = k >= delay and (k - delay) % every == 0
+        ids = info["ids"][: info["n_agents"]]
+        now = {int(i): float(obs[r, O.BC_AGE]) for r, i in enumerate(ids)}
+        for i, age in now.items():
+            if i not in before or before[i] == cap or age == cap:
+                continue
+            if age == before[i] + dt:
+                kept += delivery
+            else:
+                assert delivery and age == delay * dt, (k, i, before[i], age)
+                resets += 1
+        before = now
+    assert resets > 0 and kept > 0  # updates received, and updates lost (loss 0.3)
+
+
+def test_out_of_range_cav_sees_an_invalid_broadcast():
+    """Range 200 m: a CAV that has never been within 200 m upstream of the jam tail holds
+    nothing (an invalid broadcast, the age at its cap); one that holds a row received it in
+    range and has only come nearer since."""
+    reach = 200.0
+    spec = v2x_spec(horizon=100.0, **{"detection.range": reach})
+    env = LaneChangeEnv(spec=spec, max_agents=400)
+    obs, info = env.reset(seed=5)
+    far = near = 0
+    for _ in range(round(100.0 / spec.sim.dt) - 1):
+        obs, *_, info = env.step(np.zeros(400, np.int64))
+        ids = info["ids"][: info["n_agents"]]
+        rows = obs[: len(ids)]
+        held = env.batch.state.held_at[0, ids, 0] >= 0
+        valid = rows[:, O.BC_VALID] == 1.0
+        assert np.all(rows[valid, O.TAIL_DISTANCE] <= reach + 1e-3)
+        assert np.all(rows[~valid, O.BC_AGE] == spec.sim.horizon)
+        assert np.all(rows[~held, O.BC_VALID] == 0.0)
+        far += np.sum(~held)
+        near += np.sum(valid)
+    assert far > 0 and near > 0
+
+
+def test_shared_broadcast_age_is_the_time_since_its_update():
+    spec = scenarios.build("discretionary", "stopped", penetration=0.3, horizon=20.0)
+    env = LaneChangeEnv(spec=spec, max_agents=64)
+    obs, info = env.reset(seed=1)
+    every = round(spec.detection.period / spec.sim.dt)
+    seen = 0
+    for _ in range(40):
+        obs, *_, info = env.step(np.zeros(64, np.int64))
+        k = round(info["time"] / spec.sim.dt)
+        rows = obs[: info["n_agents"]]
+        assert np.all(rows[:, O.BC_VALID] == 1.0)
+        assert np.all(rows[:, O.BC_AGE] == (k % every) * spec.sim.dt)
+        seen += len(rows)
+    assert seen > 0
+
+
+def test_two_incidents_same_seed_same_run():
+    def run():
+        env = LaneChangeEnv(spec=v2x_spec(horizon=60.0, **SECOND), max_agents=64)
+        rng = np.random.default_rng(4)
+        obs, _ = env.reset(seed=9)
+        seen, done = [obs], False
+        while not done:
+            obs, reward, _, done, info = env.step(rng.integers(0, 3, 64))
+            seen += [obs, np.float32(reward)]
+        return seen, {k: float(v).hex() for k, v in info["metrics"].items()}
+
+    (a, ma), (b, mb) = run(), run()
+    assert ma == mb and len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))

@@ -240,15 +240,14 @@ def finish_runs(rp, b, out, which, final):
 
 
 @njit(cache=True)
-def decisions(p, weights, s, t, cands, advice, wish, geo, v2x):
+def decisions(p, weights, s, t, cands, advice, wish, geo, rx):
     """The decisions alone of the run in State s at t on the road of geo (phase.decide:
     s.want, cands; returns their number; advice and wish: scratch copies), with the model
     dispatch of the lane-change phase, no requests: controller.phase.decisions with the
-    road's geometry, the vehicles' off-ramps and, with v2x, each vehicle's own row
-    (reception.reading)."""
+    road's geometry, the vehicles' off-ramps and what each vehicle reads (rx:
+    reception.reading; None on the shared path, pruned as an argument)."""
     none = np.zeros(0, np.int64)
     ramp = lanes.ramps(geo, s.ramp)
-    rx = reception.reading(p, v2x, s.held, s.held_at)
     if paper_model(p, weights):
         return decide(p, weights, s.order, s.cnt, s.x, s.v, s.v0, s.cls, s.route, s.next_lc,
                       s.controlled, t, s.bc, s.want, cands, advice, wish, none, ramp, geo,
@@ -278,7 +277,8 @@ def model_actions(rp, cw, seeds, b, slots, n_slots, actions, geo, incs, v2x):
         prepare(p, s, seeds[r], geo, incs, v2x)
         advice = np.full(s.advice.shape[0], math.inf)
         cands = np.empty(s.cands.shape[0], np.int64)
-        n = decisions(p, cw[r], s, t, cands, advice, s.wish.copy(), geo, v2x)
+        n = decisions(p, cw[r], s, t, cands, advice, s.wish.copy(), geo,
+                      reception.reading(p, v2x, s.held, s.held_at))
         for k in range(n_slots[r]):
             d = s.want[slots[r, k]]
             actions[r, k] = 1 if d > 0 else (2 if d < 0 else 0)
