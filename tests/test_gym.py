@@ -352,7 +352,7 @@ def placed(scenario: str, vehicles, **settings):
         s.next_lc[i] = 0.0
         s.controlled[i] = 1
     b.n_slots[0] = stepping.observe(b.rp[0], s, b.seeds[0], b.view, b.obs[0], b.slots[0],
-                                    b.geo)
+                                    b.geo, b.incs, b.v2x)
     row = {int(i): b.obs[0, k] for k, i in enumerate(b.slots[0, :b.n_slots[0]])}
     return b, ids, [row[i] for i in ids]
 
