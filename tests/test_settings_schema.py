@@ -2,7 +2,6 @@
 TOML, --set, sweeps, the store, the resolved config, the compiled record, the docs), with
 a value different from its default, so a setting missing anywhere fails here."""
 
-import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -299,26 +298,3 @@ def test_run_json_carries_every_incident_and_the_reception(capsys):
     assert out["reception"] == {"profile": "sidelink", "latency": 0.1, "loss": 0.0,
                                 "burst": None, "range": 500.0, "max_age": 20.0,
                                 "ideal": False}
-
-
-def test_simulators_without_issue_25s_model_refuse_it():
-    from neolane.backends.sumo.harness import run_one
-    from neolane.gym.batch import RunBatch
-
-    def spec(model, **settings):
-        return resolve.resolve(resolve.layer({"scenario": "mandatory", "model": model,
-                                              **settings}))[0]
-
-    plain = spec("neo")
-    assert plain.beyond_shared_broadcast == ""
-    timed = spec("neo", **{"incident.end": 300.0})
-    lossy = spec("neo", **{"detection.loss": 0.3})
-    humans = spec("human", **{"detection.loss": 0.3})
-    assert "lifetime" in timed.beyond_shared_broadcast
-    assert "reception" in lossy.beyond_shared_broadcast
-    assert humans.beyond_shared_broadcast == ""  # nobody reads the broadcast
-    for spec in (timed, lossy):
-        with pytest.raises(ParamError, match="^gym: does not simulate"):
-            RunBatch(spec, 1)
-        with pytest.raises(ParamError, match="^backend sumo: does not simulate"):
-            run_one(spec, 0)

@@ -573,19 +573,6 @@ class RunSpec:
         blocked = bool(self.incident.all) or bool(self.road.closures)
         return blocked and (self.human.uses_broadcast or self.cav.uses_broadcast)
 
-    @property
-    def beyond_shared_broadcast(self) -> str:
-        """What of issue 25's model the run uses ('' when none): incidents with a lifetime
-        or several, or a per-vehicle V2X reception (several blockages, or a reception that
-        is not ideal, read by some class). Simulators that lack them refuse such runs."""
-        incs = self.incident.all
-        if len(incs) > 1 or any(i.start > 0.0 or i.end is not None for i in incs):
-            return "incidents with a lifetime or several incidents (incident.*)"
-        blockages = len(incs) + len(self.road.closures)
-        if self.reads_broadcast and (not self.detection.ideal or blockages > 1):
-            return "a per-vehicle V2X reception (detection.*, or several blockages)"
-        return ""
-
     def replace(self, **changes) -> "RunSpec":
         """A copy with whole sections replaced, e.g. ``spec.replace(demand=...)``."""
         return dataclasses.replace(self, **changes)
