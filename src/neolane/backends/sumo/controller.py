@@ -9,8 +9,8 @@ import numpy as np
 from neolane.accounting import add_failure, fails, lane_change
 from neolane.backends.sumo.access import import_sumo
 from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step, phase_path
-from neolane.backends.sumo.v2x import NO_RECEPTION, Reception
-from neolane.controller.broadcast import BC_HEAD, BC_SPEEDS, BC_TAIL, BC_VALID, empty_broadcast
+from neolane.backends.sumo.v2x import NO_RECEPTION, Reception, row_dict
+from neolane.controller.broadcast import empty_broadcast
 from neolane.controller.record import pack_weights
 from neolane.engine import run_record
 from neolane.layout import (
@@ -472,5 +472,4 @@ class NeoController:
     def broadcast(self) -> dict:
         """The current shared broadcast: valid, x_h, x_t [m], v_avg per lane [m/s] (on the
         reception path: scratch; see ``reception``: v2x.Reception.rows, held_rows)."""
-        return {"valid": bool(self.bc[BC_VALID]), "x_head": float(self.bc[BC_HEAD]),
-                "x_tail": float(self.bc[BC_TAIL]), "v_avg": self.bc[BC_SPEEDS:].tolist()}
+        return row_dict(self.bc)

@@ -73,7 +73,7 @@ class Reception:
         ring, ring_k = self.arrays[0], self.arrays[1]
         if ring_k.max() < 0:
             return []
-        return [_row(r) for r in ring[int(np.argmax(ring_k))]]
+        return [row_dict(r) for r in ring[int(np.argmax(ring_k))]]
 
     def held_rows(self, i: int, step: int) -> list[dict | None]:
         """Vehicle i's held rows at step (per blockage: the row with ``computed_at``, the
@@ -86,12 +86,13 @@ class Reception:
             if k < 0:
                 out.append(None)
                 continue
-            usable = (held[i, b, BC_VALID] != 0.0
-                      and (step - k) * self.dt <= self.max_age + reception.AGE_EPS)
-            out.append({**_row(held[i, b]), "computed_at": k, "usable": bool(usable)})
+            usable = reception.usable(held, held_at, i, b, step, self.dt, self.max_age)
+            out.append({**row_dict(held[i, b]), "computed_at": k, "usable": bool(usable)})
         return out
 
 
-def _row(r) -> dict:
+def row_dict(r) -> dict:
+    """A broadcast row (controller.broadcast's layout) as a dict: valid, x_head, x_tail
+    [m], v_avg per lane [m/s]."""
     return {"valid": bool(r[BC_VALID]), "x_head": float(r[BC_HEAD]),
             "x_tail": float(r[BC_TAIL]), "v_avg": r[BC_SPEEDS:].tolist()}
