@@ -21,7 +21,8 @@ from neolane import scenarios
 from neolane.backends import sumo as sb
 from neolane.codes import CAV, HUMAN, INCIDENT, MAIN
 from neolane.controller.broadcast import BC_TAIL, BC_VALID, empty_broadcast
-from neolane.engine import run_record, simulate
+from neolane.controller.record import run_record
+from neolane.engine import simulate
 from neolane.metrics import run_metrics
 from neolane.settings import ParamError, drivers
 from neolane.settings.spec import ExtraIncident

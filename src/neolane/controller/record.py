@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from neolane.codes import CAV, HUMAN, N_CLASSES
+from neolane.codes import CAV, HUMAN, INCIDENT_KINDS, N_CLASSES
 from neolane.settings import PER_CLASS, SPEC_SETTINGS, RunSpec, Setting, Weights
 
 
@@ -61,6 +61,20 @@ def pack_run(spec: RunSpec) -> np.ndarray:
     for name, _, value in DERIVED:
         r[name] = value(spec)
     return r
+
+
+def run_record(spec: RunSpec):
+    """The run record the kernel reads (pack_run), its incident fields
+    those of the first incident vehicle (spec.incident.all; kind none: a run with none)."""
+    p = pack_run(spec)[()]
+    incs = spec.incident.all
+    if spec.incident.kind == "none" and incs:
+        first = incs[0]
+        p["incident_kind"] = INCIDENT_KINDS.index(first.kind)
+        p["incident_lane"] = first.lane
+        p["incident_pos"] = first.pos
+        p["incident_speed"] = first.speed
+    return p
 
 
 def class_row(weights: Weights) -> list[float]:

@@ -16,8 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from neolane.arrivals import Arrivals, schedule
-from neolane.codes import INCIDENT_KINDS
-from neolane.controller.record import pack_run, pack_weights
+from neolane.controller.record import pack_weights, run_record
 from neolane.engine.notice import ENGINE_SECONDS, before_call
 from neolane.layout import FCD_COLUMNS, LC_COLUMNS, N_METRICS
 from neolane.recording import Recording
@@ -95,20 +94,6 @@ def _run_all(runs: list[tuple]) -> None:
             done.result()
     finally:
         pool.shutdown(cancel_futures=True)
-
-
-def run_record(spec: RunSpec):
-    """The run record the kernel reads (controller.record.pack_run), its incident fields
-    those of the first incident vehicle (spec.incident.all; kind none: a run with none)."""
-    p = pack_run(spec)[()]
-    incs = spec.incident.all
-    if spec.incident.kind == "none" and incs:
-        first = incs[0]
-        p["incident_kind"] = INCIDENT_KINDS.index(first.kind)
-        p["incident_lane"] = first.lane
-        p["incident_pos"] = first.pos
-        p["incident_speed"] = first.speed
-    return p
 
 
 def incidents_and_reception(spec: RunSpec, n_arrivals: int, force: bool = False) -> tuple:

@@ -23,8 +23,8 @@ from neolane.arrivals import schedule
 from neolane.codes import CAV
 from neolane.controller import reception
 from neolane.controller.phase import OVERRIDE_FREE
-from neolane.controller.record import pack_weights
-from neolane.engine import arrival_arrays, put_arrivals, road_key, run_record
+from neolane.controller.record import pack_weights, run_record
+from neolane.engine import arrival_arrays, put_arrivals, road_key
 from neolane.engine.incidents import incident_table
 from neolane.engine.kernel import batch_steps
 from neolane.engine.notice import GYM_SECONDS, before_call

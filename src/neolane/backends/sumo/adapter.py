@@ -31,7 +31,7 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
                 bc, controlled, out_id, out_target, wish, ramp, geo, path, v2x, recv):
     """Lane-change requests of one step.
 
-    p: the run record (the engine's, neolane.engine.run_record); weights: the per-class matrix; use_bc:
+    p: the run record (controller.record.run_record, the engine's); weights: the per-class matrix; use_bc:
     update the broadcast (``controller.broadcast.update_broadcast``: at every
     round(detection.period / dt)-th step; its
     own ``p.use_bc`` is not read); ids, lanes, xs [m], vs [m/s]: the

@@ -11,8 +11,7 @@ from neolane.backends.sumo.access import import_sumo
 from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step, phase_path
 from neolane.backends.sumo.v2x import NO_RECEPTION, Reception, row_dict
 from neolane.controller.broadcast import empty_broadcast
-from neolane.controller.record import pack_weights
-from neolane.engine import run_record
+from neolane.controller.record import pack_weights, run_record
 from neolane.layout import (
     CAV, EXITED_RAMP, FAILED, FAILURES, HUMAN, INCIDENT, LANE_CHANGES, MAIN, N_METRICS,
     N_PER_CLASS, RAMP,

@@ -9,8 +9,7 @@ from neolane.backends.sumo.adapter import WISH_WIDTH, decide_step, phase_path
 from neolane.backends.sumo.v2x import NO_RECEPTION
 from neolane.controller import reception as rx
 from neolane.controller.broadcast import empty_broadcast
-from neolane.controller.record import pack_weights
-from neolane.engine import run_record
+from neolane.controller.record import pack_weights, run_record
 from neolane.settings import ParamError, RunSpec
 from neolane.settings.geometry import Geometry
 

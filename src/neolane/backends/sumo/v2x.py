@@ -22,7 +22,7 @@ class Reception:
     """The reception state of a run on the reception path (controller.reception.needed).
 
     :meth:`of` builds it (None on the shared path). spec: the RunSpec; p: its run
-    record (the engine's: neolane.engine.run_record); v2x: reception.pack's; n_ids: the
+    record (controller.record.run_record, the engine's); v2x: reception.pack's; n_ids: the
     ids to hold rows for (grown with :meth:`grow`); incident_ids: the controller's id of
     each incident vehicle of spec.incident.all, in that order (the blockage table's
     vehicle ids; default: 0, 1, ...); force (of): take the path whenever there is a
