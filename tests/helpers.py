@@ -91,3 +91,24 @@ def idm(gap, v, vl, v0=20.0):
     engine."""
     s = max(0.0, v * 1.2 + v * (v - vl) / (2 * math.sqrt(1.5 * 2.0))) + 2.0
     return 1.5 * (1 - (v / v0) ** 4 - (s / gap) ** 2)
+
+
+def store_without(path, columns):
+    """A store at path (a DuckDB file) of the mandatory task's runs at 800 and 1000
+    veh/h/lane, seed 1 (metrics all 1), written and then stripped of ``columns``, as a
+    store written before those settings existed; its runs (runs.grid.Run)."""
+    import duckdb
+
+    from neolane.metrics import metric_names
+    from neolane.runs.grid import expand
+    from neolane.runs.store import Store, row
+
+    runs = expand({"scenario": "mandatory"}, {"inflow": [800.0, 1000.0]}, [1])
+    with Store(path) as store:
+        store.insert([row(r, dict.fromkeys(metric_names(), 1.0), "test", "engine", 0.0)
+                      for r in runs])
+    con = duckdb.connect(str(path))
+    for column in columns:
+        con.execute(f"ALTER TABLE runs DROP COLUMN {column}")
+    con.close()
+    return runs

@@ -13,7 +13,7 @@ from neolane import scenarios
 from neolane.cli import main
 from neolane.runs.grid import expand, make_run, run_key
 from neolane.runs.replay import spec_of_row
-from neolane.runs.store import ADDED_SETTINGS, COLUMN_NAMES, Store, row, setting_values
+from neolane.runs.store import ADDED_SETTINGS, COLUMN_NAMES, Store, setting_values
 from neolane.settings import BY_KEY, ParamError, resolve
 from neolane.settings.geometry import Closure, Geometry, OffRamp, OnRamp
 from neolane.summary import json_head
@@ -268,21 +268,13 @@ def test_a_store_older_than_the_road_lists_gets_their_columns(tmp_path):
     runs had), and its runs are found by their keys."""
     import duckdb
 
-    from neolane.metrics import metric_names
+    from helpers import store_without
     from neolane.runs.replay import find
 
-    assert {k: ADDED_SETTINGS[k] for k in ("road_onramps", "road_offramps",
-                                           "road_closures")} == dict.fromkeys(
-        ("road_onramps", "road_offramps", "road_closures"), "[]")
+    lists = ("road_onramps", "road_offramps", "road_closures")
+    assert {k: ADDED_SETTINGS[k] for k in lists} == dict.fromkeys(lists, "[]")
     path = tmp_path / "old.duckdb"
-    runs = expand({"scenario": "mandatory"}, {"inflow": [800.0, 1000.0]}, [1])
-    with Store(path) as store:
-        store.insert([row(r, dict.fromkeys(metric_names(), 1.0), "test", "engine", 0.0)
-                      for r in runs])
-    con = duckdb.connect(str(path))
-    for column in ("road_onramps", "road_offramps", "road_closures"):
-        con.execute(f"ALTER TABLE runs DROP COLUMN {column}")
-    con.close()
+    runs = store_without(path, lists)
     with Store(path) as store:
         assert find(store, runs[0].key).spec == runs[0].spec
         names, rows = store.select("SELECT road_onramps, road_closures FROM runs")

@@ -253,24 +253,16 @@ def test_a_store_older_than_the_issue_25_settings_gets_their_columns(tmp_path):
     reception), and its runs are found by their keys."""
     import duckdb
 
-    from neolane.metrics import metric_names
+    from helpers import store_without
     from neolane.runs.replay import find
-    from neolane.runs.grid import expand
-    from neolane.runs.store import ADDED_SETTINGS, Store, row
+    from neolane.runs.store import ADDED_SETTINGS, Store
 
     new = {"incident_start": 0.0, "incident_end": None, "incident_extra": "[]",
            "detection_profile": "ideal", "detection_latency": 0.0, "detection_loss": 0.0,
            "detection_burst": None, "detection_range": None, "detection_max_age": None}
     assert {k: ADDED_SETTINGS[k] for k in new} == new
     path = tmp_path / "old.duckdb"
-    runs = expand({"scenario": "mandatory"}, {"inflow": [800.0, 1000.0]}, [1])
-    with Store(path) as store:
-        store.insert([row(r, dict.fromkeys(metric_names(), 1.0), "test", "engine", 0.0)
-                      for r in runs])
-    con = duckdb.connect(str(path))
-    for column in new:
-        con.execute(f"ALTER TABLE runs DROP COLUMN {column}")
-    con.close()
+    runs = store_without(path, new)
     with Store(path, create=False) as store:  # a reader: a view, the file unchanged
         _, rows = store.select("SELECT incident_end, detection_latency, incident_extra FROM runs")
     assert rows == [(None, 0.0, "[]")] * 2
