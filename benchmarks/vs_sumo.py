@@ -35,19 +35,12 @@ def sumo_alone_seconds(spec, seed: int) -> tuple[float, str]:
     """Wall time of one `sumo` process (load + 1200 s) and its last statistics line."""
     from neolane.backends import sumo as backend
     from neolane.backends import sumo_network as net
-    from neolane.sumo_names import MAIN_EDGE
 
     network = net.build_network(spec)
     arr = schedule(spec, seed)
     with tempfile.TemporaryDirectory() as tmp:
         types = backend.types_file(spec, Path(tmp))
-        lines = ["<routes>"]
-        inc = spec.incident  # on the one edge of the discretionary road
-        inc_id = backend.INCIDENT_ID
-        lines.append(f'  <vehicle id="{inc_id}" type="{inc_id}" route="through" depart="0" '
-                     f'departLane="{inc.lane}" departPos="{inc.pos}" departSpeed="0">'
-                     f'<stop lane="{MAIN_EDGE}_{inc.lane}" endPos="{inc.pos}" '
-                     f'duration="1e7"/></vehicle>')
+        lines = ["<routes>"]  # the incident vehicle is in the types file (types_file)
         for k in range(len(arr)):
             lines.append(f'  <vehicle id="{backend.vehicle_id(k)}" type="human" route="through" '
                          f'depart="{arr.times[k]:.3f}" departLane="{arr.lanes[k]}" '

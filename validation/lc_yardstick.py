@@ -90,6 +90,7 @@ SUMO_LABEL = "SUMO LC2013"
 SUMO_LC_ASSERTIVE = 1.0
 """lcAssertive of the SUMO vTypes here: SUMO's default (not the backend's 100)."""
 INCIDENT_SUMO_ID = "incident"
+"""SUMO id of the (first) incident vehicle (backends.sumo.incidents.INCIDENT_ID)."""
 FCD_KEYS = ("time", "id", "lane", "pos")
 LC_KEYS = ("time", "id", "from", "to", "pos")
 
@@ -245,23 +246,21 @@ def route_ids(layout, geo, starts) -> dict:
 
 
 def write_vehicles(spec, arrivals, t_end: float, path: Path, depart_speed: str = "max") -> int:
-    """The route file of a native run: the incident vehicle, then every arrival with
-    time <= t_end (depart = its time, at its entrance: departLane = SUMO's index of the
+    """The route file of a native run: every arrival with time <= t_end (the incident
+    vehicles are in the vTypes' file, backends.sumo.types_file, as the backend places
+    them: backends.sumo.incidents) (depart = its time, at its entrance: departLane = SUMO's index of the
     entrance's lane on the edge holding the entrance, departPos = the entrance's position
     on that edge, so an on-ramp's vehicles enter at the start of its acceleration lane;
     departSpeed ``depart_speed``; a routed arrival's route ends on its off-ramp's edge,
     the others' at the road end; with idm.v0_spread > 0 its speedFactor = its desired
-    speed / v0, the engine's own driver). The incident vehicle drives from its position
-    to the road end. Returns the number of arrivals written."""
+    speed / v0, the engine's own driver). Returns the number of arrivals written."""
     from neolane import sumo_names as names
     from neolane.codes import RAMP
     from neolane.settings.geometry import Geometry
 
     geo = Geometry.of(spec)
     lay = names.layout(geo)
-    inc = spec.incident
-    starts = [pos for _, pos in geo.entrances] + ([inc.pos] if inc.kind != "none" else [])
-    routes = route_ids(lay, geo, starts)
+    routes = route_ids(lay, geo, [pos for _, pos in geo.entrances])
     lines = ["<routes>"]
     lines += [f'    <route id="{name}" edges="{" ".join(edges)}"/>'
               for name, edges in routes.values() if name != "through" or not geo.plain]
@@ -270,19 +269,6 @@ def write_vehicles(spec, arrivals, t_end: float, path: Path, depart_speed: str =
         edge = lay.main[lay.edge_at(x)]
         return lane - edge.lane0, float(x) - edge.start
 
-    if inc.kind != "none":
-        edge = lay.main[lay.edge_at(inc.pos)].id
-        lane, pos = place(inc.lane, inc.pos)
-        head = (f'    <vehicle id="{INCIDENT_SUMO_ID}" type="incident" '
-                f'route="{routes[(lay.edge_at(inc.pos), None)][0]}" '
-                f'depart="0" departLane="{lane}" departPos="{pos!r}" ')
-        if inc.kind == "stopped":
-            lines.append(head + 'departSpeed="0">')
-            lines.append(f'        <stop lane="{edge}_{lane}" '
-                         f'startPos="{max(0.0, pos - 1.0)!r}" endPos="{pos!r}" duration="1e9"/>')
-            lines.append("    </vehicle>")
-        else:
-            lines.append(head + f'departSpeed="{float(inc.speed)!r}"/>')
     n = 0
     for k in range(len(arrivals)):
         tk = float(arrivals.times[k])
