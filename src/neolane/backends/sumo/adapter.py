@@ -31,10 +31,10 @@ def decide_step(p, weights, use_bc, ids, lanes, xs, vs, cls, route, next_lc, t, 
                 bc, controlled, out_id, out_target, wish, ramp, geo, path, v2x, recv):
     """Lane-change requests of one step.
 
-    p: the run record (controller.record.run_record, the engine's); weights: the per-class matrix; use_bc:
-    update the broadcast (``controller.broadcast.update_broadcast``: at every
-    round(detection.period / dt)-th step; its
-    own ``p.use_bc`` is not read); ids, lanes, xs [m], vs [m/s]: the
+    p: the run record (controller.record.run_record, the engine's); weights: the
+    per-class matrix; use_bc: update the broadcast (``controller.broadcast.update_broadcast``:
+    at every round(detection.period / dt)-th step; its own ``p.use_bc`` is not read); ids,
+    lanes, xs [m], vs [m/s]: the
     vehicles on the main road (id 0 is the incident vehicle when present; lanes and x the
     simulation's, settings.geometry); cls, route, next_lc [s], controlled, ramp (a routed
     vehicle's off-ramp: an index of Geometry.offramps): per-id arrays (size >= max id +
